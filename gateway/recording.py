@@ -1,0 +1,97 @@
+"""Rerun recordings: residuals, thresholds, decisions and positions on time and cycle axes.
+
+Every process of one run logs into its own ``.rrd`` with the same recording id, so
+``rerun <run dir>/*.rrd`` shows them as one recording. Series are sent as columns (one call per
+entity for a whole batch of cycles), never one call per scalar.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from gateway.models import FloatArray
+
+APPLICATION_ID = "hil-fdi"
+
+
+def blueprint(agent_ids: Sequence[int]) -> rrb.Blueprint:
+    """One panel per gateway agent: its residuals against their thresholds."""
+    panels = [
+        rrb.TimeSeriesView(origin=f"/agent_{i}", name=f"Gateway {i}: residuals vs thresholds")
+        for i in agent_ids
+    ]
+    return rrb.Blueprint(rrb.Vertical(*panels), collapse_panels=True)
+
+
+def open_recording(path: Path, recording_id: str, agent_ids: Sequence[int]) -> rr.RecordingStream:
+    """A recording stream that writes to ``path`` (and carries the layout)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    rec.save(path, default_blueprint=blueprint(agent_ids))
+    return rec
+
+
+def send_series(
+    rec: rr.RecordingStream,
+    entity: str,
+    t: FloatArray,
+    cycles: FloatArray,
+    values: FloatArray,
+) -> None:
+    """A ``(samples, width)`` series as one column batch on the ``time`` and ``cycle`` axes."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim == 1:
+        values = values[:, None]
+    width = values.shape[1]
+    rr.send_columns(
+        entity,
+        indexes=[
+            rr.TimeColumn("time", duration=np.asarray(t, dtype=np.float64)),
+            rr.TimeColumn("cycle", sequence=np.asarray(cycles, dtype=np.int64)),
+        ],
+        columns=rr.Scalars.columns(scalars=values.ravel()).partition([width] * values.shape[0]),
+        recording=rec,
+    )
+
+
+def series_style(rec: rr.RecordingStream, entity: str, names: Sequence[str]) -> None:
+    rr.log(entity, rr.SeriesLines(names=list(names)), static=True, recording=rec)
+
+
+def record_simulation(
+    path: Path,
+    recording_id: str,
+    t: FloatArray,
+    positions: FloatArray,
+    faults: FloatArray,
+    residuals: dict[int, FloatArray],
+    members: dict[int, tuple[int, ...]],
+    upper: dict[int, FloatArray],
+    lower: dict[int, FloatArray],
+    alarms: dict[int, FloatArray],
+) -> Path:
+    """An offline run as a recording (arrays are ``(cycles, width)`` for one run)."""
+    rec = open_recording(path, recording_id, sorted(residuals))
+    cycles = np.arange(t.shape[0])
+    agent_count = positions.shape[1]
+    send_series(rec, "/positions", t, cycles, positions)
+    send_series(rec, "/faults", t, cycles, faults)
+    series_style(rec, "/positions", [f"y_{j + 1}" for j in range(agent_count)])
+    ends = np.array([t[0], t[-1]])
+    end_cycles = np.array([0, t.shape[0] - 1])
+    for i, r in residuals.items():
+        names = [f"agent {j}" for j in members[i]]
+        send_series(rec, f"/agent_{i}/residual", t, cycles, r)
+        series_style(rec, f"/agent_{i}/residual", [f"r ({n})" for n in names])
+        send_series(rec, f"/agent_{i}/threshold_upper", ends, end_cycles,
+                    np.vstack([upper[i], upper[i]]))
+        send_series(rec, f"/agent_{i}/threshold_lower", ends, end_cycles,
+                    np.vstack([lower[i], lower[i]]))
+        send_series(rec, f"/decisions/agent_{i}/alarm", t, cycles, alarms[i].astype(np.float64))
+    rec.flush()
+    return path

@@ -1,0 +1,121 @@
+"""Threshold selection, equation (41): sup and inf of each residual over fault-free runs.
+
+``T^u = sup r``, ``T^l = inf r`` over runs with admissible commands and disturbances and no
+fault, after a stated warm-up; the band is then widened by ``margin`` times its half-width on
+each side, because a finite Monte Carlo sample under-estimates the true sup.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.decision import Persistence
+from gateway.errors import ConfigError
+from gateway.models import FloatArray, stable_hash
+from gateway.simulate import SimulationResult
+from gateway.synthesis.design import FilterDesign, frozen
+
+
+def design_fingerprint(design: FilterDesign) -> str:
+    """Hash of a design's filter matrices: thresholds are valid for this filter only."""
+    return stable_hash(
+        {
+            "method": design.method,
+            "agent": design.agent_id,
+            "dt": design.dt,
+            "matrices": [m.tolist() for m in (design.A, design.B_z, design.B_u, design.C, design.D_z)],
+        }
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class GatewayThresholds:
+    """Thresholds of one gateway, one band per monitored agent (``members`` order)."""
+
+    agent_id: int
+    members: tuple[int, ...]
+    upper: FloatArray
+    lower: FloatArray
+    observed_sup: FloatArray
+    observed_inf: FloatArray
+    design_fingerprint: str
+
+    def __post_init__(self) -> None:
+        m = len(self.members)
+        for name in ("upper", "lower", "observed_sup", "observed_inf"):
+            value = frozen(getattr(self, name))
+            if value.shape != (m,):
+                raise ConfigError(
+                    f"thresholds.{self.agent_id}.{name}: expected {m} values, got {value.shape}"
+                )
+            object.__setattr__(self, name, value)
+        if not np.all(self.upper > self.lower):
+            raise ConfigError(
+                f"thresholds.{self.agent_id}: expected upper > lower, got upper"
+                f" {self.upper.tolist()} and lower {self.lower.tolist()}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class Thresholds:
+    """Calibrated thresholds of every gateway, with how they were obtained."""
+
+    gateways: Mapping[int, GatewayThresholds]
+    persistence: Persistence
+    warmup: float
+    margin: float
+    seeds: tuple[int, ...]
+    duration: float
+    model_hash: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "gateways", dict(self.gateways))
+
+
+def calibrate(
+    result: SimulationResult,
+    designs: Mapping[int, FilterDesign],
+    *,
+    warmup: float,
+    margin: float,
+    persistence: Persistence,
+    model_hash: str,
+) -> Thresholds:
+    """Thresholds from fault-free runs (``result`` must have no fault in it)."""
+    if np.any(result.signals.f != 0):
+        raise ConfigError("calibrate: expected fault-free runs, got runs with faults")
+    if not margin >= 0:
+        raise ConfigError(f"margin: expected a number >= 0, got {margin!r}")
+    dt = float(result.signals.t[1] - result.signals.t[0]) if result.signals.cycles > 1 else 1.0
+    start = int(round(warmup / dt))
+    if not 0 <= start < result.signals.cycles - 1:
+        raise ConfigError(
+            f"warmup: expected a time in [0, {result.signals.t[-1]:.3g}) s, got {warmup!r}"
+        )
+    gateways: dict[int, GatewayThresholds] = {}
+    for i, r in result.residuals.items():
+        window = r[start:]
+        sup = window.max(axis=(0, 1))
+        inf = window.min(axis=(0, 1))
+        half = np.maximum(np.maximum(np.abs(sup), np.abs(inf)), np.finfo(float).tiny)
+        gateways[i] = GatewayThresholds(
+            agent_id=i,
+            members=result.members[i],
+            upper=sup + margin * half,
+            lower=inf - margin * half,
+            observed_sup=sup,
+            observed_inf=inf,
+            design_fingerprint=design_fingerprint(designs[i]),
+        )
+    return Thresholds(
+        gateways=gateways,
+        persistence=persistence,
+        warmup=warmup,
+        margin=margin,
+        seeds=result.signals.seeds,
+        duration=float(result.signals.t[-1] + dt),
+        model_hash=model_hash,
+    )
