@@ -360,7 +360,7 @@ def _check_type(agent_id: int, params: object, expected: type[Any]) -> None:
         )
 
 
-def build_ema(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
+def build_ema(
     agent_id: int,
     params: EMAParameters,
     *,
@@ -403,7 +403,7 @@ def build_ema(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
     """
     _check_type(agent_id, params, EMAParameters)
     p = params
-    A = np.array(  # noqa: N806 (paper's matrix name)
+    A = np.array(
         [
             [-p.R_EM / p.L_EM, -p.K_EM / p.L_EM, 0.0],
             [p.K_m / p.J_EM, -p.B_EM / p.J_EM, -p.r * p.k_L / p.J_EM],
@@ -411,7 +411,7 @@ def build_ema(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
         ],
         dtype=np.float64,
     )
-    B_u = _column(1.0 / p.L_EM, 0.0, 0.0)  # noqa: N806 (paper's matrix name)
+    B_u = _column(1.0 / p.L_EM, 0.0, 0.0)
     return AgentModel(
         agent_id=agent_id,
         kind="EMA",
@@ -427,7 +427,7 @@ def build_ema(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
     )
 
 
-def build_ehsa(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
+def build_ehsa(
     agent_id: int,
     params: EHSAParameters,
     *,
@@ -479,11 +479,11 @@ def build_ehsa(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
     p = params
     k_h = 4.0 * p.beta_H / p.V_H
     n = 4 if p.spool_order == 1 else 5
-    A = np.zeros((n, n), dtype=np.float64)  # noqa: N806 (paper's matrix name)
+    A = np.zeros((n, n), dtype=np.float64)
     A[0, 1] = 1.0
     A[1, 0:3] = (-p.k_L / p.m_H, -p.B_H / p.m_H, p.A_H / p.m_H)
     A[2, 1:4] = (-k_h * p.A_H, -k_h * (p.K_c + p.C_H), k_h * p.K_Q)
-    B_u = np.zeros((n, 1), dtype=np.float64)  # noqa: N806 (paper's matrix name)
+    B_u = np.zeros((n, 1), dtype=np.float64)
     if p.spool_order == 1:
         A[3, 3] = -p.omega_sv
         B_u[3, 0] = p.K_sv * p.omega_sv
@@ -494,9 +494,9 @@ def build_ehsa(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
         A[3, 4] = 1.0
         A[4, 3:5] = (-(p.omega_sv**2), -2.0 * zeta * p.omega_sv)
         B_u[4, 0] = p.K_sv * p.omega_sv**2
-    B_d = np.zeros((n, 1), dtype=np.float64)  # noqa: N806 (paper's matrix name)
+    B_d = np.zeros((n, 1), dtype=np.float64)
     B_d[1, 0] = -1.0 / p.m_H
-    C = np.zeros((1, n), dtype=np.float64)  # noqa: N806 (paper's matrix name)
+    C = np.zeros((1, n), dtype=np.float64)
     C[0, 0] = 1.0
     return AgentModel(
         agent_id=agent_id,
@@ -513,7 +513,7 @@ def build_ehsa(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
     )
 
 
-def build_eha(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
+def build_eha(
     agent_id: int,
     params: EHAParameters,
     *,
@@ -564,7 +564,7 @@ def build_eha(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
     _check_type(agent_id, params, EHAParameters)
     p = params
     k_e = 2.0 * p.beta_EH / p.V_EH
-    A = np.array(  # noqa: N806 (paper's matrix name)
+    A = np.array(
         [
             [-p.R_EH / p.L_EH, -p.K_EH / p.L_EH, 0.0, 0.0, 0.0],
             [p.K_m / p.J_m, -p.B_m / p.J_m, 0.0, 0.0, -p.D_p / p.J_m],
@@ -574,7 +574,7 @@ def build_eha(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
         ],
         dtype=np.float64,
     )
-    B_u = _column(1.0 / p.L_EH, p.K_direct / p.J_m, 0.0, 0.0, 0.0)  # noqa: N806 (paper's name)
+    B_u = _column(1.0 / p.L_EH, p.K_direct / p.J_m, 0.0, 0.0, 0.0)
     return AgentModel(
         agent_id=agent_id,
         kind="EHA",
@@ -652,7 +652,7 @@ def parameters_from_mapping(
         raise ConfigError(f"{prefix}{exc}") from exc
 
 
-def build_from_parameters(  # noqa: PLR0913 (keyword-only pass-throughs to AgentModel)
+def build_from_parameters(
     agent_id: int,
     kind: str,
     params_mapping: Mapping[str, object],
@@ -769,7 +769,7 @@ def paper_parameters_ehsa() -> EHSAParameters:
       valve's flow/pressure gain ``K_c``.
     """
     m_H = 1.0 / 0.018181818  # noqa: N806 (paper's symbol)
-    A_H = 2.673e-5 * m_H  # noqa: N806 (paper's symbol)
+    A_H = 2.673e-5 * m_H
     beta_H = 7.0e8  # noqa: N806 (paper's symbol)
     k_h = 3.2e10 / A_H
     omega_sv = 1000.0
@@ -812,10 +812,10 @@ def paper_parameters_eha() -> EHAParameters:
     printed.
     """
     m_EH = 1.0 / 0.0182  # noqa: N806 (paper's symbol)
-    A_EH = 2.67e-5 * m_EH  # noqa: N806 (paper's symbol)
+    A_EH = 2.67e-5 * m_EH
     beta_EH = 7.0e8  # noqa: N806 (paper's symbol)
     k_e = 3.2e15 / A_EH
-    D_p = 3464597.4010 / k_e  # noqa: N806 (paper's symbol)
+    D_p = 3464597.4010 / k_e
     J_m = D_p / 9.95e-5  # noqa: N806 (paper's symbol)
     L_EH = 1.0 / 297.6245  # noqa: N806 (paper's symbol)
     return EHAParameters(

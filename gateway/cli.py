@@ -30,6 +30,8 @@ from gateway.scenario import Scenario, generate
 from gateway.simulate import SimulationResult, simulate
 from gateway.synthesis import DesignOutcome, synthesis
 from gateway.synthesis.design import FilterDesign
+from gateway.synthesis.paper import paper_design
+from gateway.synthesis.verify import verify
 from gateway.system import PaperParameters, SystemConfig
 from gateway.thresholds import Thresholds, calibrate
 
@@ -41,6 +43,7 @@ VALIDATION_SEED_BASE = 5000
 
 
 # --- output helpers ----------------------------------------------------------------------------
+
 
 def table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     """A plain fixed-width table."""
@@ -65,34 +68,73 @@ def _cell(v: object) -> str:
 
 # --- design ------------------------------------------------------------------------------------
 
+
 def design_rows(outcomes: Sequence[DesignOutcome]) -> list[list[object]]:
     rows: list[list[object]] = []
     for o in outcomes:
         d = o.design
         if d is None:
-            rows.append([o.agent_id, o.method, "-", "NO", "-", "-", "-", "-", "-", "-", "-",
-                         f"{o.solve_time:.2f}", o.status])
+            rows.append(
+                [
+                    o.agent_id,
+                    o.method,
+                    "-",
+                    "NO",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    f"{o.solve_time:.2f}",
+                    o.status,
+                ]
+            )
             continue
         c, v = d.certified, d.verification
-        rows.append([
-            o.agent_id, o.method, d.n_states, "OK",
-            c.fault, v.norms.fault, v.norms.disturbance, v.norms.command,
-            c.joint, v.norms.joint, v.stability_margin, f"{d.solve_time:.2f}",
-            f"{'accepted' if v.accepted else 'REJECTED'}; beats r=0 by "
-            f"{v.margin_over_trivial:+.1%}; {d.solver} {d.status}"
-            + ("" if v.accepted else f" ({'; '.join(v.reasons)})"),
-        ])
+        rows.append(
+            [
+                o.agent_id,
+                o.method,
+                d.n_states,
+                "OK",
+                c.fault,
+                v.norms.fault,
+                v.norms.disturbance,
+                v.norms.command,
+                c.joint,
+                v.norms.joint,
+                v.stability_margin,
+                f"{d.solve_time:.2f}",
+                f"{'accepted' if v.accepted else 'REJECTED'}; beats r=0 by "
+                f"{v.margin_over_trivial:+.1%}; {d.solver} {d.status}"
+                + ("" if v.accepted else f" ({'; '.join(v.reasons)})"),
+            ]
+        )
     return rows
 
 
 DESIGN_HEADERS = [
-    "agent", "method", "states", "LMI", "cert γ1", "ver γ1", "ver γ2", "ver γ3",
-    "cert joint", "ver joint", "filter margin", "solve s", "verdict",
+    "agent",
+    "method",
+    "states",
+    "LMI",
+    "cert γ1",
+    "ver γ1",
+    "ver γ2",
+    "ver γ3",
+    "cert joint",
+    "ver joint",
+    "filter margin",
+    "solve s",
+    "verdict",
 ]
 
 
-def run_design(system: SystemConfig, method: str, params: PaperParameters | None,
-               quiet: bool = False) -> list[DesignOutcome]:
+def run_design(
+    system: SystemConfig, method: str, params: PaperParameters | None, quiet: bool = False
+) -> list[DesignOutcome]:
     progress = ProgressLine(f"design ({method})")
     outcomes = synthesis("paper" if method == "paper" else "discrete", params).design(
         system, None if quiet else progress.message
@@ -125,8 +167,10 @@ def cmd_design(args: argparse.Namespace) -> int:
         save_designs(out, designs, system)
         print(f"design artifact written to {out}")
     else:
-        print(f"no artifact written: the LMIs of agents "
-              f"{[o.agent_id for o in outcomes if o.design is None]} were not solved")
+        print(
+            f"no artifact written: the LMIs of agents "
+            f"{[o.agent_id for o in outcomes if o.design is None]} were not solved"
+        )
     rejected = [o.agent_id for o in outcomes if not o.accepted]
     if args.method == "discrete" and rejected:
         raise SynthesisError(f"the designs of agents {rejected} failed their verification")
@@ -149,6 +193,7 @@ def ensure_design(system: SystemConfig, path: Path) -> dict[int, FilterDesign]:
 
 # --- sweep -------------------------------------------------------------------------------------
 
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     system = load_system(args.config)
     agents = args.agents or list(system.agent_ids)
@@ -159,9 +204,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     done = 0
     for alpha, phi in grid:
         params = PaperParameters(alpha=alpha, phi=phi, lambdas=system.paper.lambdas)
-        from gateway.synthesis.paper import paper_design
-        from gateway.synthesis.verify import verify
-
         for i in agents:
             result = paper_design(i, system, params)
             if result.design is None:
@@ -187,21 +229,32 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 # --- calibrate ---------------------------------------------------------------------------------
 
+
 def calibration_scenario(scenario: Scenario, duration: float) -> Scenario:
     """Fault-free runs with random admissible commands (the scenario's own are not used)."""
     return Scenario(
-        name="calibration", duration=duration, admissible=scenario.admissible,
+        name="calibration",
+        duration=duration,
+        admissible=scenario.admissible,
         description="fault-free Monte Carlo runs of admissible commands and disturbances",
     )
 
 
 def run_simulation(
-    system: SystemConfig, designs: dict[int, FilterDesign], scenario: Scenario,
-    seeds: Sequence[int], label: str, *, with_faults: bool = True,
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    scenario: Scenario,
+    seeds: Sequence[int],
+    label: str,
+    *,
+    with_faults: bool = True,
 ) -> SimulationResult:
     signals = generate(
-        scenario, system.agent_ids, system.frame_period,
-        {j: m.disturbance_bound for j, m in system.models.items()}, seeds,
+        scenario,
+        system.agent_ids,
+        system.frame_period,
+        {j: m.disturbance_bound for j, m in system.models.items()},
+        seeds,
         with_faults=with_faults,
     )
     progress = ProgressLine(label)
@@ -223,12 +276,19 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     seeds = list(range(args.seed_base, args.seed_base + args.runs))
     started = time.perf_counter()
     result = run_simulation(
-        system, designs, calibration_scenario(scenario, args.duration), seeds,
+        system,
+        designs,
+        calibration_scenario(scenario, args.duration),
+        seeds,
         f"calibrate ({args.runs} runs x {args.duration:g} s)",
     )
     thresholds = calibrate(
-        result, designs, warmup=args.warmup, margin=args.margin,
-        persistence=parse_persistence(args.persistence), model_hash=system.model_hash,
+        result,
+        designs,
+        warmup=args.warmup,
+        margin=args.margin,
+        persistence=parse_persistence(args.persistence),
+        model_hash=system.model_hash,
     )
     save_thresholds(args.out, thresholds)
     elapsed = time.perf_counter() - started
@@ -255,22 +315,40 @@ def ensure_thresholds(
     if not path.exists():
         print(f"no thresholds at {path}: calibrating now (hil-fdi calibrate)", file=sys.stderr)
         ns = argparse.Namespace(
-            config=None, scenario=None, design=DEFAULT_DESIGN, runs=20, duration=60.0,
-            seed_base=CALIBRATION_SEED_BASE, warmup=1.0, margin=0.25, persistence="3/5",
+            config=None,
+            scenario=None,
+            design=DEFAULT_DESIGN,
+            runs=20,
+            duration=60.0,
+            seed_base=CALIBRATION_SEED_BASE,
+            warmup=1.0,
+            margin=0.25,
+            persistence="3/5",
             out=path,
         )
         result = run_simulation(
-            system, designs, calibration_scenario(scenario, ns.duration),
-            list(range(ns.seed_base, ns.seed_base + ns.runs)), "calibrate (20 runs x 60 s)",
+            system,
+            designs,
+            calibration_scenario(scenario, ns.duration),
+            list(range(ns.seed_base, ns.seed_base + ns.runs)),
+            "calibrate (20 runs x 60 s)",
         )
-        save_thresholds(path, calibrate(
-            result, designs, warmup=ns.warmup, margin=ns.margin,
-            persistence=parse_persistence(ns.persistence), model_hash=system.model_hash,
-        ))
+        save_thresholds(
+            path,
+            calibrate(
+                result,
+                designs,
+                warmup=ns.warmup,
+                margin=ns.margin,
+                persistence=parse_persistence(ns.persistence),
+                model_hash=system.model_hash,
+            ),
+        )
     return load_thresholds(path, system, designs)
 
 
 # --- simulate ----------------------------------------------------------------------------------
+
 
 def outcome_rows(rows: Sequence[Outcome]) -> list[list[object]]:
     return [
@@ -280,13 +358,20 @@ def outcome_rows(rows: Sequence[Outcome]) -> list[list[object]]:
 
 
 OUTCOME_HEADERS = [
-    "gateway", "monitors", "fault onset s", "detected at s", "delay s", "isolated", "false alarms",
+    "gateway",
+    "monitors",
+    "fault onset s",
+    "detected at s",
+    "delay s",
+    "isolated",
+    "false alarms",
 ]
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from gateway.plots import residual_figures
-    from gateway.recording import record_simulation
+    # matplotlib and rerun are heavy: only this command needs them.
+    from gateway.plots import residual_figures  # noqa: PLC0415
+    from gateway.recording import record_simulation  # noqa: PLC0415
 
     system = load_system(args.config)
     scenario = load_scenario(args.scenario)
@@ -295,43 +380,54 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-simulate")
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    result = run_simulation(system, designs, scenario, [scenario.seed],
-                            f"simulate {scenario.name}")
+    result = run_simulation(system, designs, scenario, [scenario.seed], f"simulate {scenario.name}")
     rows = evaluate(result, thresholds, scenario)
     print(f"\nScenario '{scenario.name}' ({scenario.duration:g} s, seed {scenario.seed}):")
     print(table(OUTCOME_HEADERS, outcome_rows(rows)))
 
-    validation_seeds = list(range(args.validation_seed_base,
-                                  args.validation_seed_base + args.validation_runs))
+    validation_seeds = list(
+        range(args.validation_seed_base, args.validation_seed_base + args.validation_runs)
+    )
     reused = sorted(set(validation_seeds) & set(thresholds.seeds))
     if reused:
         raise ConfigError(f"--validation-seed-base: seeds {reused} were used by the calibration")
     false_rows: list[Outcome] = []
     if args.validation_runs:
         validation = run_simulation(
-            system, designs, calibration_scenario(scenario, scenario.duration),
-            validation_seeds, f"validate ({args.validation_runs} fault-free runs)",
+            system,
+            designs,
+            calibration_scenario(scenario, scenario.duration),
+            validation_seeds,
+            f"validate ({args.validation_runs} fault-free runs)",
         )
         false_rows = evaluate(validation, thresholds, scenario.without_faults())
-        per = {}
+        per: dict[tuple[int, int], int] = {}
         for r in false_rows:
             per[(r.agent, r.monitored)] = per.get((r.agent, r.monitored), 0) + r.false_alarms
         print(
             f"\nFault-free validation: {args.validation_runs} runs x {scenario.duration:g} s,"
             f" seeds {validation_seeds[0]}..{validation_seeds[-1]} (not used by the calibration):"
         )
-        print(table(["gateway", "monitors", "false alarms"],
-                    [[i, j, n] for (i, j), n in sorted(per.items())]))
+        print(
+            table(
+                ["gateway", "monitors", "false alarms"],
+                [[i, j, n] for (i, j), n in sorted(per.items())],
+            )
+        )
 
     alarms = alarm_series(result, thresholds)
     figures = residual_figures(result, thresholds, scenario, out_dir)
     rrd = record_simulation(
-        out_dir / "simulate.rrd", f"simulate-{out_dir.name}", result.signals.t,
-        result.positions[:, 0, :], result.signals.f[:, 0, :],
-        {i: r[:, 0, :] for i, r in result.residuals.items()}, dict(result.members),
+        out_dir / "simulate.rrd",
+        f"simulate-{out_dir.name}",
+        result.signals.t,
+        result.positions[:, 0, :],
+        result.signals.f[:, 0, :],
+        {i: r[:, 0, :] for i, r in result.residuals.items()},
+        dict(result.members),
         {i: g.upper for i, g in thresholds.gateways.items()},
         {i: g.lower for i, g in thresholds.gateways.items()},
-        {i: a[:, 0, :] for i, a in alarms.items()},
+        {i: a[:, 0, :].astype(np.float64) for i, a in alarms.items()},
     )
     print("\nfigures: " + ", ".join(str(p) for p in figures))
     print(f"recording: {rrd}  (open with: rerun {rrd})")
@@ -340,14 +436,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if result.saturated:
         print(f"warning: {result.saturated} position samples saturated the bus encoding")
     if missed or false_total:
-        print(f"DIAGNOSIS FAILED: {len(missed)} faults missed or not isolated,"
-              f" {false_total} false alarms")
+        print(
+            f"DIAGNOSIS FAILED: {len(missed)} faults missed or not isolated,"
+            f" {false_total} false alarms"
+        )
         return 1
     print("all faults detected and isolated by every gateway that monitors them; no false alarm")
     return 0
 
 
 # --- parser ------------------------------------------------------------------------------------
+
 
 def _floats(text: str) -> list[float]:
     try:
@@ -367,71 +466,158 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--config", type=Path, default=None,
-                       help="system configuration YAML (default: the paper preset in the package)")
+        p.add_argument(
+            "--config",
+            type=Path,
+            default=None,
+            help="system configuration YAML (default: the paper preset in the package)",
+        )
 
-    p = sub.add_parser("design", help="design and verify the residual filters",
-                       description="Design the residual filter of every gateway agent, verify it"
-                       " independently and write the design artifact.")
+    p = sub.add_parser(
+        "design",
+        help="design and verify the residual filters",
+        description="Design the residual filter of every gateway agent, verify it"
+        " independently and write the design artifact.",
+    )
     common(p)
-    p.add_argument("--method", choices=["discrete", "paper"], default="discrete",
-                   help="discrete: deployed design at the frame period (default); paper: Theorem 1")
-    p.add_argument("--out", type=Path, default=None,
-                   help="artifact path (default: artifacts/design_<method>.json)")
+    p.add_argument(
+        "--method",
+        choices=["discrete", "paper"],
+        default="discrete",
+        help="discrete: deployed design at the frame period (default); paper: Theorem 1",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="artifact path (default: artifacts/design_<method>.json)",
+    )
     p.add_argument("--alpha", type=float, default=None, help="paper: α (default 0.1)")
     p.add_argument("--phi", type=float, default=None, help="paper: φ (default 5e6)")
     p.set_defaults(func=cmd_design)
 
-    p = sub.add_parser("sweep", help="Theorem 1 feasibility over α and φ (Tables 1-2)",
-                       description="Solve Theorem 1 over a grid of α and φ and print OK/NO.")
+    p = sub.add_parser(
+        "sweep",
+        help="Theorem 1 feasibility over α and φ (Tables 1-2)",
+        description="Solve Theorem 1 over a grid of α and φ and print OK/NO.",
+    )
     common(p)
-    p.add_argument("--alphas", type=_floats, default=[0.01, 0.1, 1.0, 10.0],
-                   help="comma-separated α values (default 0.01,0.1,1,10)")
-    p.add_argument("--phis", type=_floats, default=[5e2, 5e4, 5e6, 5e8],
-                   help="comma-separated φ values (default 5e2,5e4,5e6,5e8)")
-    p.add_argument("--agents", type=lambda s: [int(v) for v in s.split(",")], default=None,
-                   help="comma-separated gateway agents (default: all)")
+    p.add_argument(
+        "--alphas",
+        type=_floats,
+        default=[0.01, 0.1, 1.0, 10.0],
+        help="comma-separated α values (default 0.01,0.1,1,10)",
+    )
+    p.add_argument(
+        "--phis",
+        type=_floats,
+        default=[5e2, 5e4, 5e6, 5e8],
+        help="comma-separated φ values (default 5e2,5e4,5e6,5e8)",
+    )
+    p.add_argument(
+        "--agents",
+        type=lambda s: [int(v) for v in s.split(",")],
+        default=None,
+        help="comma-separated gateway agents (default: all)",
+    )
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("calibrate", help="thresholds from fault-free Monte Carlo runs",
-                       description="Simulate fault-free runs with random admissible commands and"
-                       " disturbances and set each residual's thresholds (equation 41).")
+    p = sub.add_parser(
+        "calibrate",
+        help="thresholds from fault-free Monte Carlo runs",
+        description="Simulate fault-free runs with random admissible commands and"
+        " disturbances and set each residual's thresholds (equation 41).",
+    )
     common(p)
-    p.add_argument("--scenario", type=Path, default=None,
-                   help="scenario whose admissible set is used (default: the paper scenario)")
-    p.add_argument("--design", type=Path, default=DEFAULT_DESIGN,
-                   help=f"design artifact (default {DEFAULT_DESIGN}; made if missing)")
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="scenario whose admissible set is used (default: the paper scenario)",
+    )
+    p.add_argument(
+        "--design",
+        type=Path,
+        default=DEFAULT_DESIGN,
+        help=f"design artifact (default {DEFAULT_DESIGN}; made if missing)",
+    )
     p.add_argument("--runs", type=int, default=20, help="number of runs (default 20)")
     p.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
-    p.add_argument("--seed-base", type=int, default=CALIBRATION_SEED_BASE,
-                   help=f"first seed (default {CALIBRATION_SEED_BASE})")
-    p.add_argument("--warmup", type=float, default=1.0,
-                   help="seconds ignored at the start of each run (default 1)")
-    p.add_argument("--margin", type=float, default=0.25,
-                   help="widening of the band, fraction of its half-width (default 0.25)")
-    p.add_argument("--persistence", default="3/5",
-                   help="K/N: alarm when K of the last N cycles exceed (default 3/5)")
-    p.add_argument("--out", type=Path, default=DEFAULT_THRESHOLDS,
-                   help=f"thresholds file (default {DEFAULT_THRESHOLDS})")
+    p.add_argument(
+        "--seed-base",
+        type=int,
+        default=CALIBRATION_SEED_BASE,
+        help=f"first seed (default {CALIBRATION_SEED_BASE})",
+    )
+    p.add_argument(
+        "--warmup",
+        type=float,
+        default=1.0,
+        help="seconds ignored at the start of each run (default 1)",
+    )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=0.25,
+        help="widening of the band, fraction of its half-width (default 0.25)",
+    )
+    p.add_argument(
+        "--persistence",
+        default="3/5",
+        help="K/N: alarm when K of the last N cycles exceed (default 3/5)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_THRESHOLDS,
+        help=f"thresholds file (default {DEFAULT_THRESHOLDS})",
+    )
     p.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("simulate", help="run a scenario offline and report detection",
-                       description="Run the scenario offline (all agents and gateways), print the"
-                       " detection table, validate on fresh fault-free seeds, write PNG figures"
-                       " and a Rerun recording.")
+    p = sub.add_parser(
+        "simulate",
+        help="run a scenario offline and report detection",
+        description="Run the scenario offline (all agents and gateways), print the"
+        " detection table, validate on fresh fault-free seeds, write PNG figures"
+        " and a Rerun recording.",
+    )
     common(p)
-    p.add_argument("--scenario", type=Path, default=None,
-                   help="scenario YAML (default: the paper's Section 5 scenario)")
-    p.add_argument("--design", type=Path, default=DEFAULT_DESIGN,
-                   help=f"design artifact (default {DEFAULT_DESIGN}; made if missing)")
-    p.add_argument("--thresholds", type=Path, default=DEFAULT_THRESHOLDS,
-                   help=f"thresholds file (default {DEFAULT_THRESHOLDS}; calibrated if missing)")
-    p.add_argument("--validation-runs", type=int, default=10,
-                   help="fault-free runs on fresh seeds to count false alarms (default 10)")
-    p.add_argument("--validation-seed-base", type=int, default=VALIDATION_SEED_BASE,
-                   help=f"first validation seed (default {VALIDATION_SEED_BASE})")
-    p.add_argument("--out-dir", type=Path, default=None,
-                   help="where figures and the recording go (default runs/<time>-simulate)")
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="scenario YAML (default: the paper's Section 5 scenario)",
+    )
+    p.add_argument(
+        "--design",
+        type=Path,
+        default=DEFAULT_DESIGN,
+        help=f"design artifact (default {DEFAULT_DESIGN}; made if missing)",
+    )
+    p.add_argument(
+        "--thresholds",
+        type=Path,
+        default=DEFAULT_THRESHOLDS,
+        help=f"thresholds file (default {DEFAULT_THRESHOLDS}; calibrated if missing)",
+    )
+    p.add_argument(
+        "--validation-runs",
+        type=int,
+        default=10,
+        help="fault-free runs on fresh seeds to count false alarms (default 10)",
+    )
+    p.add_argument(
+        "--validation-seed-base",
+        type=int,
+        default=VALIDATION_SEED_BASE,
+        help=f"first validation seed (default {VALIDATION_SEED_BASE})",
+    )
+    p.add_argument(
+        "--out-dir",
+        type=Path,
+        default=None,
+        help="where figures and the recording go (default runs/<time>-simulate)",
+    )
     p.set_defaults(func=cmd_simulate)
     return parser
 

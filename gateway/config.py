@@ -69,8 +69,18 @@ def _number(value: Any, where: str) -> float:
 
 
 AGENT_KEYS = {
-    "id", "name", "kind", "A", "B_u", "B_d", "B_f", "C", "parameters",
-    "position_resolution", "disturbance_bound", "reference_bandwidth_hz",
+    "id",
+    "name",
+    "kind",
+    "A",
+    "B_u",
+    "B_d",
+    "B_f",
+    "C",
+    "parameters",
+    "position_resolution",
+    "disturbance_bound",
+    "reference_bandwidth_hz",
 }
 
 
@@ -102,16 +112,21 @@ def system_from_mapping(data: Any) -> SystemConfig:
             raise ConfigError(
                 f"{where}.kind: expected one of {', '.join(ACTUATOR_KINDS)}, got {kind!r}"
             )
-        resolution = _number(_require(entry, "position_resolution", where),
-                             f"{where}.position_resolution")
+        resolution = _number(
+            _require(entry, "position_resolution", where), f"{where}.position_resolution"
+        )
         bound = _number(_require(entry, "disturbance_bound", where), f"{where}.disturbance_bound")
         name = str(entry.get("name", f"{kind} {agent_id}"))
         if "parameters" in entry:
             if any(key in entry for key in ("A", "B_u", "B_d", "B_f", "C")):
                 raise ConfigError(f"{where}: give either 'parameters' or matrices, not both")
             models[agent_id] = build_from_parameters(
-                agent_id, kind, entry["parameters"],
-                position_resolution=resolution, disturbance_bound=bound, name=name,
+                agent_id,
+                kind,
+                entry["parameters"],
+                position_resolution=resolution,
+                disturbance_bound=bound,
+                name=name,
             )
         else:
             b_u = _require(entry, "B_u", where)
@@ -139,7 +154,9 @@ def _topology(raw: Any, ids: tuple[int, ...]) -> Topology:
     if raw is None:
         return Topology.complete(ids)
     if not isinstance(raw, Mapping):
-        raise ConfigError(f"topology: expected a mapping agent id -> list of agent ids, got {raw!r}")
+        raise ConfigError(
+            f"topology: expected a mapping agent id -> list of agent ids, got {raw!r}"
+        )
     neighbours: dict[int, tuple[int, ...]] = {}
     for key, value in raw.items():
         try:
@@ -220,7 +237,9 @@ def scenario_from_mapping(data: Any) -> Scenario:
     commands: dict[int, tuple[Sinusoid, ...]] = {}
     raw_commands = data.get("commands") or {}
     if not isinstance(raw_commands, Mapping):
-        raise ConfigError(f"commands: expected a mapping agent id -> sinusoids, got {raw_commands!r}")
+        raise ConfigError(
+            f"commands: expected a mapping agent id -> sinusoids, got {raw_commands!r}"
+        )
     for key, parts in raw_commands.items():
         where = f"commands.{key}"
         if not isinstance(parts, list):
@@ -231,10 +250,13 @@ def scenario_from_mapping(data: Any) -> Scenario:
                 raise ConfigError(f"{where}[{n}]: expected a mapping, got {part!r}")
             sines.append(
                 Sinusoid(
-                    amplitude=_number(_require(part, "amplitude", f"{where}[{n}]"),
-                                      f"{where}[{n}].amplitude"),
-                    frequency_hz=_number(_require(part, "frequency_hz", f"{where}[{n}]"),
-                                         f"{where}[{n}].frequency_hz"),
+                    amplitude=_number(
+                        _require(part, "amplitude", f"{where}[{n}]"), f"{where}[{n}].amplitude"
+                    ),
+                    frequency_hz=_number(
+                        _require(part, "frequency_hz", f"{where}[{n}]"),
+                        f"{where}[{n}].frequency_hz",
+                    ),
                     phase=_number(part.get("phase", 0.0), f"{where}[{n}].phase"),
                 )
             )
@@ -247,10 +269,14 @@ def scenario_from_mapping(data: Any) -> Scenario:
     if not isinstance(band, list) or len(band) != 2:
         raise ConfigError(f"admissible.command_band_hz: expected [low, high], got {band!r}")
     admissible = AdmissibleSet(
-        command_amplitude=_number(raw_adm.get("command_amplitude", defaults.command_amplitude),
-                                  "admissible.command_amplitude"),
-        command_band_hz=(_number(band[0], "admissible.command_band_hz[0]"),
-                         _number(band[1], "admissible.command_band_hz[1]")),
+        command_amplitude=_number(
+            raw_adm.get("command_amplitude", defaults.command_amplitude),
+            "admissible.command_amplitude",
+        ),
+        command_band_hz=(
+            _number(band[0], "admissible.command_band_hz[0]"),
+            _number(band[1], "admissible.command_band_hz[1]"),
+        ),
         disturbance_bandwidth_hz=_number(
             raw_adm.get("disturbance_bandwidth_hz", defaults.disturbance_bandwidth_hz),
             "admissible.disturbance_bandwidth_hz",

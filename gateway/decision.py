@@ -43,7 +43,9 @@ def alarms(exceed: NDArray[np.bool_], persistence: Persistence) -> NDArray[np.bo
     window[persistence.n :] -= counts[: -persistence.n]
     # +1 raise, 0 clear, -1 keep; forward-fill the "keep" entries with the last decision.
     decision = np.where(window >= persistence.k, 1, np.where(window == 0, 0, -1))
-    index = np.where(decision >= 0, np.arange(decision.shape[0]).reshape(-1, *[1] * (decision.ndim - 1)), 0)
+    index = np.where(
+        decision >= 0, np.arange(decision.shape[0]).reshape(-1, *[1] * (decision.ndim - 1)), 0
+    )
     np.maximum.accumulate(index, axis=0, out=index)
     filled = np.take_along_axis(decision, index, axis=0)
     filled = np.where(filled < 0, 0, filled)  # before any decision: no alarm

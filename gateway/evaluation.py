@@ -44,7 +44,7 @@ def alarm_series(result: SimulationResult, thresholds: Thresholds) -> dict[int, 
     for i, r in result.residuals.items():
         th = thresholds.gateways[i]
         exceed = exceedances(r, th.upper, th.lower)
-        warm = int(round(thresholds.warmup / _dt(result)))
+        warm = round(thresholds.warmup / _dt(result))
         exceed[:warm] = False
         out[i] = alarms(exceed, thresholds.persistence)
     return out
@@ -55,9 +55,7 @@ def _dt(result: SimulationResult) -> float:
     return float(t[1] - t[0])
 
 
-def evaluate(
-    result: SimulationResult, thresholds: Thresholds, scenario: Scenario
-) -> list[Outcome]:
+def evaluate(result: SimulationResult, thresholds: Thresholds, scenario: Scenario) -> list[Outcome]:
     """Rows for every gateway, monitored agent and run."""
     t = result.signals.t
     ids = result.signals.agent_ids
@@ -93,9 +91,7 @@ def evaluate(
 
 def summary_ok(rows: list[Outcome]) -> bool:
     """Every fault detected and isolated, no false alarm anywhere."""
-    return all(
-        r.false_alarms == 0 and (r.onset is None or bool(r.isolated)) for r in rows
-    )
+    return all(r.false_alarms == 0 and (r.onset is None or bool(r.isolated)) for r in rows)
 
 
 def false_alarm_count(rows: list[Outcome]) -> int:

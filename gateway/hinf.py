@@ -178,7 +178,7 @@ def hinf_norm(
     return HinfNorm(upper, lower, upper, peak * to_rad_s, True)
 
 
-def frequency_response(  # noqa: PLR0917 - the field's four matrices, the points, the period
+def frequency_response(
     A: ArrayLike,
     B: ArrayLike,
     C: ArrayLike,

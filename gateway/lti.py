@@ -16,7 +16,7 @@ from gateway.errors import ConfigError
 from gateway.models import AgentModel, FloatArray
 
 
-def balancing_scale(A: FloatArray, B: FloatArray, C: FloatArray) -> FloatArray:  # noqa: N803
+def balancing_scale(A: FloatArray, B: FloatArray, C: FloatArray) -> FloatArray:
     """Diagonal state scaling ``s`` (powers of two) that balances ``[[A, |B|1], [C, 0]]``.
 
     With ``T = diag(s)``, the scaled system ``(T⁻¹ A T, T⁻¹ B, C T)`` has rows and columns of
@@ -82,9 +82,7 @@ def discretize(model: AgentModel, dt: float) -> DiscreteAgent:
     )
 
 
-def transfer_at(
-    A: FloatArray, B: FloatArray, C: FloatArray, point: complex  # noqa: N803
-) -> complex:
+def transfer_at(A: FloatArray, B: FloatArray, C: FloatArray, point: complex) -> complex:
     """``C (point I - A)⁻¹ B`` for a single-input single-output system."""
     n = A.shape[0]
     return complex((C @ np.linalg.solve(point * np.eye(n) - A, B)).item())

@@ -38,12 +38,14 @@ def frozen_matrix(where: str, value: ArrayLike, shape: tuple[int | None, int | N
     elif array.ndim == 1 and shape[0] == 1:
         array = array.reshape(1, -1)
     if array.ndim != 2:
-        raise ConfigError(f"{where}: expected a 2-D matrix, got an array of {array.ndim} dimensions")
+        raise ConfigError(
+            f"{where}: expected a 2-D matrix, got an array of {array.ndim} dimensions"
+        )
     for axis, (want, got) in enumerate(zip(shape, array.shape, strict=True)):
         if want is not None and want != got:
             raise ConfigError(
-                f"{where}: expected shape {_shape_text(shape)}, got {array.shape[0]}x{array.shape[1]}"
-                f" (axis {axis})"
+                f"{where}: expected shape {_shape_text(shape)},"
+                f" got {array.shape[0]}x{array.shape[1]} (axis {axis})"
             )
     if not np.all(np.isfinite(array)):
         raise ConfigError(f"{where}: expected finite numbers, got {array.tolist()!r}")
@@ -91,8 +93,14 @@ class AgentModel:
 
     def __post_init__(self) -> None:
         where = f"agents.{self.agent_id}"
-        if not isinstance(self.agent_id, int) or isinstance(self.agent_id, bool) or self.agent_id < 1:
-            raise ConfigError(f"agents: expected a positive integer agent id, got {self.agent_id!r}")
+        if (
+            not isinstance(self.agent_id, int)
+            or isinstance(self.agent_id, bool)
+            or self.agent_id < 1
+        ):
+            raise ConfigError(
+                f"agents: expected a positive integer agent id, got {self.agent_id!r}"
+            )
         if self.kind not in ACTUATOR_KINDS:
             raise ConfigError(
                 f"{where}.kind: expected one of {', '.join(ACTUATOR_KINDS)}, got {self.kind!r}"

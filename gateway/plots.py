@@ -16,7 +16,10 @@ from gateway.thresholds import Thresholds
 
 
 def residual_figures(
-    result: SimulationResult, thresholds: Thresholds, scenario: Scenario, out_dir: Path,
+    result: SimulationResult,
+    thresholds: Thresholds,
+    scenario: Scenario,
+    out_dir: Path,
     run: int = 0,
 ) -> list[Path]:
     """One PNG per gateway: each monitored agent's residual, its band and the fault onsets."""

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from numpy.typing import NDArray
 
 from gateway.models import FloatArray
 
@@ -40,7 +42,7 @@ def send_series(
     rec: rr.RecordingStream,
     entity: str,
     t: FloatArray,
-    cycles: FloatArray,
+    cycles: NDArray[np.integer[Any]],
     values: FloatArray,
 ) -> None:
     """A ``(samples, width)`` series as one column batch on the ``time`` and ``cycle`` axes."""
@@ -88,10 +90,12 @@ def record_simulation(
         names = [f"agent {j}" for j in members[i]]
         send_series(rec, f"/agent_{i}/residual", t, cycles, r)
         series_style(rec, f"/agent_{i}/residual", [f"r ({n})" for n in names])
-        send_series(rec, f"/agent_{i}/threshold_upper", ends, end_cycles,
-                    np.vstack([upper[i], upper[i]]))
-        send_series(rec, f"/agent_{i}/threshold_lower", ends, end_cycles,
-                    np.vstack([lower[i], lower[i]]))
+        send_series(
+            rec, f"/agent_{i}/threshold_upper", ends, end_cycles, np.vstack([upper[i], upper[i]])
+        )
+        send_series(
+            rec, f"/agent_{i}/threshold_lower", ends, end_cycles, np.vstack([lower[i], lower[i]])
+        )
         send_series(rec, f"/decisions/agent_{i}/alarm", t, cycles, alarms[i].astype(np.float64))
     rec.flush()
     return path

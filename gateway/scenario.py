@@ -51,11 +51,15 @@ class FaultSpec:
     def __post_init__(self) -> None:
         where = f"faults.agent {self.agent}"
         if self.kind not in FAULT_KINDS:
-            raise ConfigError(f"{where}.kind: expected one of {list(FAULT_KINDS)}, got {self.kind!r}")
+            raise ConfigError(
+                f"{where}.kind: expected one of {list(FAULT_KINDS)}, got {self.kind!r}"
+            )
         if self.onset < 0:
             raise ConfigError(f"{where}.onset: expected a time >= 0 s, got {self.onset!r}")
         if self.ramp_time <= 0:
-            raise ConfigError(f"{where}.ramp_time: expected a positive time, got {self.ramp_time!r}")
+            raise ConfigError(
+                f"{where}.ramp_time: expected a positive time, got {self.ramp_time!r}"
+            )
         if self.end is not None and self.end <= self.onset:
             raise ConfigError(
                 f"{where}.end: expected a time after the onset {self.onset} s, got {self.end!r}"
@@ -123,8 +127,15 @@ class Scenario:
         object.__setattr__(self, "commands", dict(self.commands))
 
     def without_faults(self) -> Scenario:
-        return Scenario(self.name + " (fault-free)", self.duration, (), self.commands,
-                        self.admissible, self.seed, self.description)
+        return Scenario(
+            self.name + " (fault-free)",
+            self.duration,
+            (),
+            self.commands,
+            self.admissible,
+            self.seed,
+            self.description,
+        )
 
     def fault_onsets(self) -> dict[int, float]:
         """Earliest onset per faulty agent."""
@@ -158,7 +169,9 @@ class Signals:
 
 
 def _commands(
-    t: FloatArray, rng: np.random.Generator, given: tuple[Sinusoid, ...] | None,
+    t: FloatArray,
+    rng: np.random.Generator,
+    given: tuple[Sinusoid, ...] | None,
     admissible: AdmissibleSet,
 ) -> FloatArray:
     if given:
@@ -186,13 +199,13 @@ def _disturbance(
     nyquist = 0.5 / dt
     b, a = sps.butter(2, min(bandwidth_hz / nyquist, 0.99))
     # Run the filter 1 s ahead so the disturbance is stationary from t = 0.
-    lead = int(round(1.0 / dt))
+    lead = round(1.0 / dt)
     white = rng.standard_normal(n + lead)
     coloured = sps.lfilter(b, a, white)[lead:]
     std = float(np.std(coloured))
     if std > 0:
         coloured = coloured * (bound / 3.0 / std)
-    return np.clip(coloured, -bound, bound)
+    return np.asarray(np.clip(coloured, -bound, bound), dtype=np.float64)
 
 
 def generate(
@@ -213,8 +226,8 @@ def generate(
     unknown = sorted({f.agent for f in scenario.faults} - set(ids))
     if unknown:
         raise ConfigError(f"faults: agents {unknown} are not in the system {list(ids)}")
-    cycles = int(round(scenario.duration / dt))
-    t = np.arange(cycles) * dt
+    cycles = round(scenario.duration / dt)
+    t: FloatArray = np.arange(cycles, dtype=np.float64) * dt
     shape = (cycles, len(seeds), len(ids))
     u, d, f = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     for r, seed in enumerate(seeds):

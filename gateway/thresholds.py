@@ -26,7 +26,9 @@ def design_fingerprint(design: FilterDesign) -> str:
             "method": design.method,
             "agent": design.agent_id,
             "dt": design.dt,
-            "matrices": [m.tolist() for m in (design.A, design.B_z, design.B_u, design.C, design.D_z)],
+            "matrices": [
+                m.tolist() for m in (design.A, design.B_z, design.B_u, design.C, design.D_z)
+            ],
         }
     )
 
@@ -90,7 +92,7 @@ def calibrate(
     if not margin >= 0:
         raise ConfigError(f"margin: expected a number >= 0, got {margin!r}")
     dt = float(result.signals.t[1] - result.signals.t[0]) if result.signals.cycles > 1 else 1.0
-    start = int(round(warmup / dt))
+    start = round(warmup / dt)
     if not 0 <= start < result.signals.cycles - 1:
         raise ConfigError(
             f"warmup: expected a time in [0, {result.signals.t[-1]:.3g}) s, got {warmup!r}"

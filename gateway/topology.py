@@ -44,9 +44,7 @@ class Topology:
             if not isinstance(seen, tuple) or not all(
                 isinstance(j, int) and not isinstance(j, bool) for j in seen
             ):
-                raise ConfigError(
-                    f"topology.{i}: expected a list of agent ids, got {seen!r}"
-                )
+                raise ConfigError(f"topology.{i}: expected a list of agent ids, got {seen!r}")
             unknown = [j for j in seen if j not in ids]
             if unknown:
                 raise ConfigError(
@@ -105,7 +103,7 @@ class VirtualModel:
     state_slices: tuple[tuple[int, int], ...]
 
     @property
-    def C(self) -> FloatArray:  # noqa: N802 - the paper's C̃_i
+    def C(self) -> FloatArray:
         c = self.Z @ self.C_y
         c.setflags(write=False)
         return c
@@ -123,12 +121,12 @@ class VirtualModel:
         return np.asarray(np.linalg.solve(self.Z, np.asarray(z).T).T, dtype=np.float64)
 
 
-def virtual_model(agent_id: int, models: Mapping[int, AgentModel], topology: Topology) -> VirtualModel:
+def virtual_model(
+    agent_id: int, models: Mapping[int, AgentModel], topology: Topology
+) -> VirtualModel:
     """Build the virtual model (2) of ``agent_id``."""
     if agent_id not in topology.neighbours:
-        raise ConfigError(
-            f"agent: expected one of {sorted(topology.agent_ids)}, got {agent_id!r}"
-        )
+        raise ConfigError(f"agent: expected one of {sorted(topology.agent_ids)}, got {agent_id!r}")
     members = topology.monitored(agent_id)
     missing = [j for j in members if j not in models]
     if missing:

@@ -241,7 +241,7 @@ def test_paper_parameters_reproduce_paper_matrices(
     model = builder(
         1, paper_parameters(), position_resolution=1e-5, disturbance_bound=1.0, name="paper"
     )
-    A, B_u, B_d, C = expected  # noqa: N806 (paper's matrix names)
+    A, B_u, B_d, C = expected
     assert model.kind == kind
     assert model.n_states == A.shape[0]
     # atol=0: a zero of the paper must come out exactly zero.
@@ -330,7 +330,7 @@ def test_datasheet_parameters_give_paper_structure_and_stable_model(
     paper: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 ) -> None:
     model = _build(kind, datasheet)
-    A, B_u, B_d = by_hand  # noqa: N806 (paper's matrix names)
+    A, B_u, B_d = by_hand
     np.testing.assert_allclose(model.A, A, rtol=RTOL, atol=0.0)
     np.testing.assert_allclose(model.B_u, B_u, rtol=RTOL, atol=0.0)
     np.testing.assert_allclose(model.B_d, B_d, rtol=RTOL, atol=0.0)

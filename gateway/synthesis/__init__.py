@@ -49,9 +49,7 @@ class DiscreteSynthesis:
 
     method: Method = "discrete"
 
-    def design(
-        self, system: SystemConfig, progress: Progress | None = None
-    ) -> list[DesignOutcome]:
+    def design(self, system: SystemConfig, progress: Progress | None = None) -> list[DesignOutcome]:
         blocks = {}
         for j in system.agent_ids:
             if progress:
@@ -64,7 +62,11 @@ class DiscreteSynthesis:
             if progress:
                 progress(f"verifying the filter of gateway {i}")
             d = discrete_design(
-                i, dict(system.models), system.topology, system.frame_period, blocks,
+                i,
+                dict(system.models),
+                system.topology,
+                system.frame_period,
+                blocks,
                 system.model_hash,
             )
             d = verify(d, system.models, system.paper.lambdas)
@@ -80,9 +82,7 @@ class PaperSynthesis:
     def __init__(self, parameters: PaperParameters | None = None) -> None:
         self.parameters = parameters
 
-    def design(
-        self, system: SystemConfig, progress: Progress | None = None
-    ) -> list[DesignOutcome]:
+    def design(self, system: SystemConfig, progress: Progress | None = None) -> list[DesignOutcome]:
         params = self.parameters or system.paper
         outcomes = []
         for i in system.agent_ids:

@@ -110,9 +110,7 @@ def paper_design(
     mu = cp.Variable(3)
     p = [cp.Variable((2 * n, 2 * n), symmetric=True) for _ in range(3)]
     x = cp.bmat([[x1, -x2], [-x2, x2]])
-    gamma11 = cp.bmat(
-        [[a.T @ x1 - c.T @ r_var.T, -a.T @ x2 + c.T @ r_var.T], [-s_var.T, s_var.T]]
-    )
+    gamma11 = cp.bmat([[a.T @ x1 - c.T @ r_var.T, -a.T @ x2 + c.T @ r_var.T], [-s_var.T, s_var.T]])
     c_t = cp.hstack([h @ c, -h @ c])
     k_mat = cp.diag(k)
     constraints: list[Any] = [k >= 1.0, mu >= 0]
@@ -123,8 +121,12 @@ def paper_design(
         xt_b = cp.vstack([x1.T @ b[channel], -x2.T @ b[channel]])
         big = cp.bmat(
             [
-                [alpha * p_k + phi * (gamma11 + gamma11.T), p_k + gamma11 - phi * x.T,
-                 phi * xt_b, c_t.T],
+                [
+                    alpha * p_k + phi * (gamma11 + gamma11.T),
+                    p_k + gamma11 - phi * x.T,
+                    phi * xt_b,
+                    c_t.T,
+                ],
                 [(p_k + gamma11 - phi * x.T).T, -(x + x.T), xt_b, np.zeros((2 * n, m))],
                 [phi * xt_b.T, xt_b.T, -mu[idx] * np.eye(m), d_hat.T],
                 [c_t, np.zeros((m, 2 * n)), d_hat, -np.eye(m)],

@@ -169,8 +169,7 @@ def verify(
     margin_trivial = 1.0 - objective / trivial if np.isfinite(trivial) and trivial > 0 else -1.0
     if not margin_trivial > 0:
         reasons.append(
-            f"does not beat the trivial filter r = 0 (cost {objective:.6g} against"
-            f" {trivial:.6g})"
+            f"does not beat the trivial filter r = 0 (cost {objective:.6g} against {trivial:.6g})"
         )
     verification = Verification(
         norms=verified,
