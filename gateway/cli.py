@@ -115,6 +115,22 @@ def design_rows(outcomes: Sequence[DesignOutcome]) -> list[list[object]]:
     return rows
 
 
+def block_rows(system: SystemConfig, outcomes: Sequence[DesignOutcome]) -> list[list[object]]:
+    seen: dict[int, list[object]] = {}
+    for o in outcomes:
+        d = o.design
+        if d is None or d.dt is None:
+            continue
+        for q, j in enumerate(d.members):
+            if j in seen:
+                continue
+            corner = -np.log(d.reference_poles[q]) / (2 * np.pi * d.dt)
+            block = next(b for b in d.blocks if b.agent_id == j)
+            seen[j] = [j, system.models[j].kind, block.stop - block.start, float(corner),
+                       float(d.k[q]), d.parameters.get(f"gamma.{j}")]
+    return [seen[j] for j in sorted(seen)]
+
+
 DESIGN_HEADERS = [
     "agent",
     "method",
@@ -155,6 +171,10 @@ def cmd_design(args: argparse.Namespace) -> int:
         )
     outcomes = run_design(system, args.method, params)
     print(table(DESIGN_HEADERS, design_rows(outcomes)))
+    if args.method == "discrete":
+        print("\nResidual blocks (one LMI per monitored agent, shared by every gateway):")
+        print(table(["agent", "kind", "states", "M corner Hz", "k", "cert γ"],
+                    block_rows(system, outcomes)))
     print(
         "\nγ1 = ||T_rf - K M||∞, γ2 = ||T_rd||∞, γ3 = ||T_ru||∞; 'cert' from the LMI, 'ver'"
         " recomputed from the final closed loop (frequency grid + Hamiltonian bisection)."
@@ -205,7 +225,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for alpha, phi in grid:
         params = PaperParameters(alpha=alpha, phi=phi, lambdas=system.paper.lambdas)
         for i in agents:
-            result = paper_design(i, system, params)
+            result = paper_design(
+                i, system, params, feasibility_only=True, time_limit=args.time_limit
+            )
             if result.design is None:
                 cells[(i, alpha, phi)] = "NO"
             else:
@@ -519,6 +541,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=lambda s: [int(v) for v in s.split(",")],
         default=None,
         help="comma-separated gateway agents (default: all)",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=20.0,
+        help="seconds per solver and cell before the cell counts as NO (default 20)",
     )
     p.set_defaults(func=cmd_sweep)
 

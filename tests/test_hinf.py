@@ -246,8 +246,10 @@ def test_unstable_system_has_infinite_norm(a: list[list[float]], dt: float | Non
 
 @pytest.mark.parametrize("dt", [None, 0.01])
 def test_against_slicot_ab13dd(dt: float | None) -> None:
-    pytest.importorskip("slycot", reason="slycot (SLICOT AB13DD) is not installed")
-    control = pytest.importorskip("control", reason="python-control is not installed")
+    # python-control and slycot are declared test dependencies: a missing one is an error.
+    import control
+    import slycot  # noqa: F401  (control.norm uses SLICOT AB13DD through it)
+
     rng = np.random.default_rng(11)
     for _ in range(10):
         n, m, p = (int(k) for k in rng.integers(1, 9, size=3))

@@ -67,9 +67,18 @@ class PaperResult:
 
 
 def paper_design(
-    agent_id: int, system: SystemConfig, parameters: PaperParameters | None = None
+    agent_id: int,
+    system: SystemConfig,
+    parameters: PaperParameters | None = None,
+    *,
+    feasibility_only: bool = False,
+    time_limit: float | None = None,
 ) -> PaperResult:
-    """Solve Theorem 1 for gateway ``agent_id`` (continuous time); not yet verified."""
+    """Solve Theorem 1 for gateway ``agent_id`` (continuous time); not yet verified.
+
+    ``feasibility_only`` drops the objective (the paper's Tables 1-2 ask only whether the LMIs
+    have a solution); ``time_limit`` bounds each solver's run, in seconds.
+    """
     params = parameters or system.paper
     vm = virtual_model(agent_id, system.models, system.topology)
     members = vm.members
@@ -138,9 +147,10 @@ def paper_design(
             p_k >> LMI_MARGIN * np.eye(2 * n),
         ]
     lam = np.array(params.lambdas)
-    problem = cp.Problem(cp.Minimize(lam @ mu), constraints)
+    objective = cp.Minimize(0) if feasibility_only else cp.Minimize(lam @ mu)
+    problem = cp.Problem(objective, constraints)
     started = time.perf_counter()
-    solver, status = solve_with_fallback(problem)
+    solver, status = solve_with_fallback(problem, time_limit)
     solve_time = time.perf_counter() - started
     if status not in SOLVED or mu.value is None:
         return PaperResult(None, status, solve_time)
@@ -180,7 +190,7 @@ def paper_design(
     return PaperResult(design, status, solve_time)
 
 
-def solve_with_fallback(problem: cp.Problem) -> tuple[str, str]:
+def solve_with_fallback(problem: cp.Problem, time_limit: float | None = None) -> tuple[str, str]:
     """Clarabel first; SCS when Clarabel stops on a numerical error.
 
     The paper's optimum is degenerate (see the design notes: ``H = 0`` is optimal), which
@@ -189,7 +199,12 @@ def solve_with_fallback(problem: cp.Problem) -> tuple[str, str]:
     ``(solver, status)``; ``status`` carries the solver's reason when nothing was solved.
     """
     reasons = []
-    for solver, options in ((cp.CLARABEL, {}), (cp.SCS, {"eps": 1e-8, "max_iters": 50_000})):
+    clarabel: dict[str, Any] = {}
+    scs: dict[str, Any] = {"eps": 1e-8, "max_iters": 50_000}
+    if time_limit is not None:
+        clarabel["time_limit"] = time_limit
+        scs["time_limit_secs"] = time_limit
+    for solver, options in ((cp.CLARABEL, clarabel), (cp.SCS, scs)):
         try:
             problem.solve(solver=solver, **options)
         except cp.error.SolverError as exc:
