@@ -47,6 +47,7 @@ def design_to_dict(design: FilterDesign) -> dict[str, Any]:
             "B_u": design.B_u.tolist(),
             "C": design.C.tolist(),
             "D_z": design.D_z.tolist(),
+            "A_coast": design.A_coast.tolist(),
         },
         "reference": {"k": design.k.tolist(), "poles": design.reference_poles.tolist()},
         "blocks": [
@@ -92,6 +93,7 @@ def design_from_dict(data: dict[str, Any]) -> FilterDesign:
             B_u=frozen(np.array(m["B_u"], dtype=float).reshape(len(m["B_u"]), -1)),
             C=frozen(m["C"]),
             D_z=frozen(m["D_z"]),
+            A_coast=frozen(np.array(m["A_coast"], dtype=float).reshape(len(m["A_coast"]), -1)),
             k=frozen(data["reference"]["k"]),
             reference_poles=frozen(data["reference"]["poles"]),
             blocks=tuple(FilterBlock(**b) for b in data["blocks"]),

@@ -27,7 +27,8 @@ def design_fingerprint(design: FilterDesign) -> str:
             "agent": design.agent_id,
             "dt": design.dt,
             "matrices": [
-                m.tolist() for m in (design.A, design.B_z, design.B_u, design.C, design.D_z)
+                m.tolist()
+                for m in (design.A, design.B_z, design.B_u, design.C, design.D_z, design.A_coast)
             ],
         }
     )

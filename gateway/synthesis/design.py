@@ -104,6 +104,7 @@ class FilterDesign:
     B_u: FloatArray
     C: FloatArray
     D_z: FloatArray
+    A_coast: FloatArray  # dynamics of a block while its measurements are missing
     k: FloatArray
     reference_poles: FloatArray  # a_j of M_j(z); empty for the paper's static reference
     blocks: tuple[FilterBlock, ...]

@@ -192,14 +192,22 @@ def design_block(model: AgentModel, dt: float, reference_bandwidth_hz: float) ->
 
 def assemble(
     vm: VirtualModel, blocks: dict[int, BlockDesign]
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, tuple[FilterBlock, ...]]:
-    """Assemble the gateway filter ``(A, B_z, B_u, C, D_z)`` that takes ``z_i`` and ``u_Ni``."""
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, tuple[FilterBlock, ...]
+]:
+    """Assemble the gateway filter ``(A, B_z, B_u, C, D_z)`` that takes ``z_i`` and ``u_Ni``.
+
+    Also returns ``A_coast``: the dynamics of a block whose measurements are missing, where the
+    observer predicts from the commands alone (``x̂⁺ = A x̂ + B_u u``, no innovation) and the
+    post-filter holds its state.
+    """
     members = vm.members
     z_inv = np.linalg.inv(vm.Z)
     sizes = [blocks[j].n_states for j in members]
     total = sum(sizes)
     n_m = len(members)
     a = np.zeros((total, total))
+    a_coast = np.eye(total)
     b_z = np.zeros((total, n_m))
     b_u = np.zeros((total, n_m))
     c = np.zeros((n_m, total))
@@ -214,6 +222,7 @@ def assemble(
         post = slice(start + n, stop)
         pick = z_inv[q : q + 1, :] / blk.g  # y_s,j = (Z⁻¹ z)_j / g
         a[obs, obs] = blk.A - blk.L @ blk.C
+        a_coast[obs, obs] = blk.A
         a[post, obs] = -blk.B_F @ blk.C
         a[post, post] = blk.A_F
         b_z[obs, :] = blk.L @ pick
@@ -224,7 +233,9 @@ def assemble(
         d_z[q, :] = (blk.D_F @ pick)[0]
         layout.append(FilterBlock(agent_id=j, start=start, stop=stop, output=q))
         start = stop
-    return frozen(a), frozen(b_z), frozen(b_u), frozen(c), frozen(d_z), tuple(layout)
+    return (
+        frozen(a), frozen(b_z), frozen(b_u), frozen(c), frozen(d_z), frozen(a_coast), tuple(layout)
+    )
 
 
 def design_blocks(
@@ -244,7 +255,7 @@ def discrete_design(
 ) -> FilterDesign:
     """The gateway filter of ``agent_id`` assembled from per-agent blocks (not yet verified)."""
     vm = virtual_model(agent_id, models, topology)
-    a, b_z, b_u, c, d_z, layout = assemble(vm, blocks)
+    a, b_z, b_u, c, d_z, a_coast, layout = assemble(vm, blocks)
     used = [blocks[j] for j in vm.members]
     gamma = max(b.gamma for b in used)
     return FilterDesign(
@@ -257,6 +268,7 @@ def discrete_design(
         B_u=b_u,
         C=c,
         D_z=d_z,
+        A_coast=a_coast,
         k=frozen([b.k for b in used]),
         reference_poles=frozen([b.a for b in used]),
         blocks=layout,

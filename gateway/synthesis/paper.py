@@ -171,6 +171,7 @@ def paper_design(
         B_u=frozen(np.zeros((n, m))),
         C=frozen(-hv @ c),
         D_z=frozen(hv @ w),
+        A_coast=frozen(np.eye(n)),
         k=frozen(np.asarray(k.value)),
         reference_poles=frozen(np.zeros(0)),
         blocks=(),  # one coupled filter: no per-agent blocks
