@@ -17,7 +17,7 @@ from gateway.synthesis.design import FilterBlock, FilterDesign, Norms, Verificat
 from gateway.system import SystemConfig
 from gateway.thresholds import GatewayThresholds, Thresholds, design_fingerprint
 
-DESIGN_FORMAT = "hil-fdi-design/1"
+DESIGN_FORMAT = "hil-fdi-design/2"
 THRESHOLDS_FORMAT = "hil-fdi-thresholds/1"
 
 

@@ -6,6 +6,11 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   sweep      Theorem 1 feasibility over a grid of α and φ (the paper's Tables 1-2)
   calibrate  thresholds (41) from fault-free Monte Carlo runs
   simulate   the paper's scenario offline: detection table, PNG figures, Rerun recording
+  fcc        simulated flight-control computer (sends the commands: the loop's SYNC)
+  ecu        simulated actuator ECU (answers each command with its position)
+  gateway    the diagnostic gateway of one agent (fault-status frames, recording)
+  demo       the whole rig on the embedded bus (or one process per node on a real bus)
+  bench      the gateway's cost per cycle and the frame rate it sustains
 """
 
 from __future__ import annotations
@@ -126,8 +131,14 @@ def block_rows(system: SystemConfig, outcomes: Sequence[DesignOutcome]) -> list[
                 continue
             corner = -np.log(d.reference_poles[q]) / (2 * np.pi * d.dt)
             block = next(b for b in d.blocks if b.agent_id == j)
-            seen[j] = [j, system.models[j].kind, block.stop - block.start, float(corner),
-                       float(d.k[q]), d.parameters.get(f"gamma.{j}")]
+            seen[j] = [
+                j,
+                system.models[j].kind,
+                block.stop - block.start,
+                float(corner),
+                float(d.k[q]),
+                d.parameters.get(f"gamma.{j}"),
+            ]
     return [seen[j] for j in sorted(seen)]
 
 
@@ -173,8 +184,12 @@ def cmd_design(args: argparse.Namespace) -> int:
     print(table(DESIGN_HEADERS, design_rows(outcomes)))
     if args.method == "discrete":
         print("\nResidual blocks (one LMI per monitored agent, shared by every gateway):")
-        print(table(["agent", "kind", "states", "M corner Hz", "k", "cert γ"],
-                    block_rows(system, outcomes)))
+        print(
+            table(
+                ["agent", "kind", "states", "M corner Hz", "k", "cert γ"],
+                block_rows(system, outcomes),
+            )
+        )
     print(
         "\nγ1 = ||T_rf - K M||∞, γ2 = ||T_rd||∞, γ3 = ||T_ru||∞; 'cert' from the LMI, 'ver'"
         " recomputed from the final closed loop (frequency grid + Hamiltonian bisection)."
@@ -647,6 +662,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="where figures and the recording go (default runs/<time>-simulate)",
     )
     p.set_defaults(func=cmd_simulate)
+
+    from gateway.cli_hil import add_parsers  # noqa: PLC0415 (cli_hil imports this module)
+
+    add_parsers(sub, common)
     return parser
 
 

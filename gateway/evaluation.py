@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gateway.decision import alarms, exceedances
+from gateway.models import FloatArray
 from gateway.scenario import Scenario
 from gateway.simulate import SimulationResult
 from gateway.thresholds import Thresholds
@@ -56,18 +57,37 @@ def _dt(result: SimulationResult) -> float:
 
 
 def evaluate(result: SimulationResult, thresholds: Thresholds, scenario: Scenario) -> list[Outcome]:
-    """Rows for every gateway, monitored agent and run."""
-    t = result.signals.t
-    ids = result.signals.agent_ids
-    faulty = np.abs(result.signals.f) > 0  # (cycles, runs, agents)
-    onsets = scenario.fault_onsets()
+    """Rows for every gateway, monitored agent and run of an offline simulation."""
+    return outcomes(
+        result.signals.t,
+        alarm_series(result, thresholds),
+        result.members,
+        np.abs(result.signals.f) > 0,
+        result.signals.agent_ids,
+        scenario.fault_onsets(),
+    )
+
+
+def outcomes(
+    t: FloatArray,
+    alarm: Mapping[int, NDArray[np.bool_]],
+    members: Mapping[int, tuple[int, ...]],
+    faulty: NDArray[np.bool_],
+    agent_ids: tuple[int, ...],
+    onsets: Mapping[int, float],
+) -> list[Outcome]:
+    """Outcome rows from alarm states ``(cycles, runs, m)`` per gateway.
+
+    ``faulty`` is ``(cycles, runs, agents)``: where each agent's fault is active. The same
+    function rates the offline simulation and the HIL run (alarms read off the bus).
+    """
     rows: list[Outcome] = []
-    for i, alarm in alarm_series(result, thresholds).items():
-        members = result.members[i]
-        for run in range(result.signals.runs):
-            for q, j in enumerate(members):
-                a = alarm[:, run, q]
-                healthy = ~faulty[:, run, ids.index(j)]
+    for i, gateway_alarm in alarm.items():
+        gateway_members = members[i]
+        for run in range(gateway_alarm.shape[1]):
+            for q, j in enumerate(gateway_members):
+                a = gateway_alarm[:, run, q]
+                healthy = ~faulty[:, run, agent_ids.index(j)]
                 rising = a & ~np.concatenate([[False], a[:-1]])
                 # An alarm that is still up when the fault ends is the fault's, not a new one.
                 false_alarms = int(np.sum(rising & healthy))
@@ -77,13 +97,15 @@ def evaluate(result: SimulationResult, thresholds: Thresholds, scenario: Scenari
                 if onset is not None:
                     hits = np.nonzero(a & (t >= onset))[0]
                     detected = float(t[hits[0]]) if hits.size else None
-                    others_ok = True
                     start = int(np.searchsorted(t, onset))
-                    for q2, j2 in enumerate(members):
-                        if j2 == j:
-                            continue
-                        wrong = alarm[start:, run, q2] & ~faulty[start:, run, ids.index(j2)]
-                        others_ok &= not bool(np.any(wrong))
+                    others_ok = True
+                    for q2, j2 in enumerate(gateway_members):
+                        if j2 != j:
+                            wrong = (
+                                gateway_alarm[start:, run, q2]
+                                & ~faulty[start:, run, agent_ids.index(j2)]
+                            )
+                            others_ok &= not bool(np.any(wrong))
                     isolated = detected is not None and others_ok
                 rows.append(Outcome(i, j, run, onset, detected, false_alarms, isolated))
     return rows

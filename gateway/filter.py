@@ -35,9 +35,7 @@ class ResidualFilter:
         self._c_t = np.ascontiguousarray(design.C.T)
         self._dz_t = np.ascontiguousarray(design.D_z.T)
         self._blocks = [(b.output, slice(b.start, b.stop)) for b in design.blocks]
-        self._coast = [
-            np.ascontiguousarray(design.A_coast[s, s].T) for _, s in self._blocks
-        ]
+        self._coast = [np.ascontiguousarray(design.A_coast[s, s].T) for _, s in self._blocks]
         # z column q feeds only block q (and column 0 every block): a missing source can be
         # zero-filled without touching the blocks that do not use it.
         for q, s in self._blocks:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rerun as rr
@@ -17,6 +17,10 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from gateway.models import FloatArray
+
+if TYPE_CHECKING:
+    from gateway.monitor import CycleReport, GatewayMonitor
+    from gateway.runtime import FrameCounters
 
 APPLICATION_ID = "hil-fdi"
 
@@ -99,3 +103,96 @@ def record_simulation(
         send_series(rec, f"/decisions/agent_{i}/alarm", t, cycles, alarms[i].astype(np.float64))
     rec.flush()
     return path
+
+
+class GatewayRecorder:
+    """Live recording of one gateway: buffered per cycle, sent as columns every ``batch``.
+
+    Entities (under ``/agent_<i>``): ``positions``, ``z``, ``residual``, ``threshold_upper``,
+    ``threshold_lower``, ``state`` (verdict codes, see the DBC), ``health/<source>`` (frames
+    received, missing, late, invalid) and ``bad_frames``; timelines ``cycle`` and
+    ``bus_time`` (the SYNC frame's bus timestamp).
+    """
+
+    def __init__(
+        self,
+        agent_id: int,
+        members: Sequence[int],
+        upper: FloatArray,
+        lower: FloatArray,
+        recording_id: str,
+        path: Path | None = None,
+        connect: str | None = None,
+        batch: int = 1000,
+    ) -> None:
+        if path is None and connect is None:
+            raise ValueError("GatewayRecorder: expected a file path, a viewer URL or both")
+        self.agent = agent_id
+        self.members = tuple(members)
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+        sinks: list[rr.FileSink | rr.GrpcSink] = []
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(path)))
+        if connect is not None:
+            sinks.append(rr.GrpcSink(connect))
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint([agent_id]))
+        self.path = path
+        self.batch = batch
+        self.upper = np.asarray(upper, dtype=np.float64)
+        self.lower = np.asarray(lower, dtype=np.float64)
+        self._rows: dict[str, list[FloatArray]] = {}
+        self._cycles: list[int] = []
+        self._times: list[float] = []
+        self.samples = 0
+        base = f"/agent_{agent_id}"
+        names = [f"agent {j}" for j in self.members]
+        for entity in ("residual", "z", "positions", "state"):
+            series_style(self.rec, f"{base}/{entity}", names)
+
+    def add(self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters) -> None:
+        self._cycles.append(report.cycle)
+        self._times.append(report.timestamp)
+        row = self._rows
+        row.setdefault("residual", []).append(report.residual)
+        row.setdefault("z", []).append(report.z)
+        row.setdefault("positions", []).append(report.positions)
+        row.setdefault("state", []).append(np.array([float(s) for s in report.states]))
+        row.setdefault("threshold_upper", []).append(self.upper)
+        row.setdefault("threshold_lower", []).append(self.lower)
+        for source, h in monitor.health.items():
+            name = "command" if source == 0 else f"agent_{source}"
+            row.setdefault(f"health/{name}", []).append(
+                np.array([h.received, h.missing, h.late, h.invalid + h.counter_jumps], float)
+            )
+        row.setdefault("bad_frames", []).append(np.array([float(counters.bad_total())]))
+        self.samples += 1
+        if len(self._cycles) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._cycles:
+            return
+        cycles = np.array(self._cycles, dtype=np.int64)
+        times = np.array(self._times, dtype=np.float64)
+        times = np.where(np.isfinite(times), times, 0.0)
+        for entity, rows in self._rows.items():
+            rr.send_columns(
+                f"/agent_{self.agent}/{entity}",
+                indexes=[
+                    rr.TimeColumn("cycle", sequence=cycles),
+                    rr.TimeColumn("bus_time", timestamp=times),
+                ],
+                columns=rr.Scalars.columns(scalars=np.concatenate(rows)).partition(
+                    [len(r) for r in rows]
+                ),
+                recording=self.rec,
+            )
+        self._rows = {}
+        self._cycles = []
+        self._times = []
+
+    def close(self) -> None:
+        self.flush()
+        self.rec.flush()
+        self.rec.disconnect()

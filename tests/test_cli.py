@@ -44,6 +44,6 @@ def test_design_writes_a_verified_artifact(
     text = capsys.readouterr().out
     assert "accepted" in text and "REJECTED" not in text
     data = json.loads(out.read_text())
-    assert data["format"] == "hil-fdi-design/1"
+    assert data["format"] == "hil-fdi-design/2"
     assert [g["agent_id"] for g in data["gateways"]] == [1, 2, 3]
     assert all(g["verification"]["accepted"] for g in data["gateways"])

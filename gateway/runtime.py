@@ -1,0 +1,310 @@
+"""The thin runtime: buses, the DBC codec, the clock and the recorder, wired to the cores.
+
+The bus is always passed in (a ``can.BusABC``); only the CLI creates buses. Two ways to run:
+
+* :func:`run_embedded`: every node in one thread on python-can's in-process ``virtual`` bus,
+  each with its own bus object, stepped cycle by cycle (the FCC's SYNC is the clock; nodes
+  only talk through the bus). Runs as fast as the CPU allows.
+* :func:`run_fcc`, :func:`run_ecu`, :func:`run_gateway`: one node per process on any
+  python-can bus, in real time (the FCC sends a SYNC every period).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Protocol
+
+import can
+import numpy as np
+
+from gateway.bus.codec import (
+    AgentState,
+    BadFrameError,
+    CommandFrame,
+    FrameCodec,
+    PositionFrame,
+    StatusFrame,
+)
+from gateway.errors import FrameError
+from gateway.monitor import COMMAND, CycleReport, GatewayMonitor, State
+from sim_ecus.nodes import EcuNode, FccNode
+
+Progress = Callable[[int, int], None]
+
+
+# --- gateway node ------------------------------------------------------------------------------
+
+
+@dataclass
+class FrameCounters:
+    """Frames seen by a gateway, by outcome (health counters of the recording)."""
+
+    received: int = 0
+    foreign: int = 0
+    bad: dict[str, int] = field(default_factory=dict)
+
+    def bad_total(self) -> int:
+        return sum(self.bad.values())
+
+
+class GatewayNode:
+    """Decodes frames, feeds the :class:`GatewayMonitor`, encodes its status frames.
+
+    Status frames go out every ``status_period`` cycles and at once when a verdict changes;
+    residual frames (monitoring) every ``residual_period`` cycles when all components exist.
+    One malformed frame never stops the node: it is counted and blamed on its source.
+    """
+
+    def __init__(
+        self,
+        codec: FrameCodec,
+        monitor: GatewayMonitor,
+        *,
+        status_period: int = 10,
+        residual_period: int = 10,
+        recorder: GatewayRecorderLike | None = None,
+    ) -> None:
+        self.codec = codec
+        self.monitor = monitor
+        self.agent = monitor.agent_id
+        self.status_period = status_period
+        self.residual_period = residual_period
+        self.recorder = recorder
+        self.counters = FrameCounters()
+        self.alive = 0
+        self.reports = 0
+        self.events: list[str] = []
+        self._source_of = {codec.frame_id("command"): COMMAND}
+        for j in monitor.members:
+            self._source_of[codec.frame_id("position", j)] = j
+        self._slots = {j: State.NOT_READY for j in monitor.members}
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        self.counters.received += 1
+        try:
+            frame = self.codec.decode(msg)
+        except BadFrameError as exc:
+            self.counters.bad[exc.kind] = self.counters.bad.get(exc.kind, 0) + 1
+            source = self._source_of.get(msg.arbitration_id)
+            reports = [] if source is None else self.monitor.on_bad_frame(source)
+            return self._emit(reports)
+        except FrameError as exc:  # any other decoding problem: counted, never raised
+            self.counters.bad["format"] = self.counters.bad.get("format", 0) + 1
+            self.events.append(str(exc))
+            return []
+        if isinstance(frame, CommandFrame):
+            reports = self.monitor.on_command(
+                frame.cycle, frame.alive, frame.commands, msg.timestamp
+            )
+        elif isinstance(frame, PositionFrame):
+            reports = self.monitor.on_position(
+                frame.agent, frame.cycle, frame.alive, frame.position, msg.timestamp
+            )
+        else:
+            if frame is None:
+                self.counters.foreign += 1
+            reports = []
+        return self._emit(reports)
+
+    def _emit(self, reports: Sequence[CycleReport]) -> list[can.Message]:
+        out: list[can.Message] = []
+        for report in reports:
+            self.reports += 1
+            self.events.extend(report.events)
+            if self.recorder is not None:
+                self.recorder.add(report, self.monitor, self.counters)
+            if report.changed or report.cycle % self.status_period == 0:
+                states = {
+                    j: AgentState(int(s))
+                    for j, s in zip(self.monitor.members, report.states, strict=True)
+                }
+                out.append(
+                    self.codec.encode_status(self.agent, report.counter, self.alive, states).message
+                )
+                self.alive = (self.alive + 1) % 16
+            if report.cycle % self.residual_period == 0 and np.all(np.isfinite(report.residual)):
+                out.append(
+                    self.codec.encode_residual(
+                        self.agent, report.counter, [float(v) for v in report.residual[:3]]
+                    ).message
+                )
+        return out
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+class GatewayRecorderLike(Protocol):
+    """What :class:`GatewayNode` needs of a recorder (``gateway.recording.GatewayRecorder``)."""
+
+    def add(
+        self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters
+    ) -> None: ...
+
+    def close(self) -> None: ...
+
+
+# --- observing the bus -------------------------------------------------------------------------
+
+
+class StatusObserver:
+    """Collects the status frames on the bus, as any other node could decode them."""
+
+    def __init__(self, codec: FrameCodec) -> None:
+        self.codec = codec
+        self.frames: list[tuple[float, StatusFrame]] = []
+        self.bad = 0
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id not in self._ids:
+            return []
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError:
+            self.bad += 1
+            return []
+        if isinstance(frame, StatusFrame):
+            self.frames.append((msg.timestamp, frame))
+        return []
+
+    @property
+    def _ids(self) -> set[int]:
+        return {self.codec.frame_id("status", j) for j in self.codec.agents}
+
+
+# --- embedded: all nodes in one thread on the virtual bus ---------------------------------------
+
+
+Node = EcuNode | GatewayNode | StatusObserver
+
+
+def run_embedded(
+    fcc: FccNode,
+    nodes: Sequence[Node],
+    channel: str,
+    cycles: int,
+    progress: Progress | None = None,
+    stop: threading.Event | None = None,
+    log: Callable[[can.Message], None] | None = None,
+) -> int:
+    """Run ``cycles`` SYNC cycles with every node on its own ``virtual`` bus object.
+
+    ``nodes[0]`` shares its bus object with the FCC, so it must be a node that does not need
+    the commands (the :class:`StatusObserver`).
+
+    After each SYNC, the nodes' buses are drained round-robin until no frame is in flight, so
+    every node sees every frame of the cycle before the next SYNC (as on a real bus within a
+    period). Returns the number of cycles run (fewer if ``stop`` was set).
+    """
+    buses = [
+        can.Bus(interface="virtual", channel=channel, receive_own_messages=False) for _ in nodes
+    ]
+    # The FCC sends on the first node's bus object: that node hears everything else, and no
+    # bus object fills up with frames that nobody reads.
+    fcc_bus = buses[0]
+    pairs = list(zip(nodes, buses, strict=True))
+    every = max(cycles // 100, 1)
+    done = 0
+    try:
+        for k in range(cycles):
+            if stop is not None and stop.is_set():
+                break
+            command = fcc.command(k)
+            fcc_bus.send(command)
+            if log is not None:
+                log(command)
+            busy = True
+            while busy:
+                busy = False
+                for node, bus in pairs:
+                    msg = bus.recv(timeout=0)
+                    while msg is not None:
+                        busy = True
+                        for out in node.on_message(msg):
+                            bus.send(out)
+                            if log is not None:
+                                log(out)
+                        msg = bus.recv(timeout=0)
+            done = k + 1
+            if progress is not None and (k % every == 0 or k == cycles - 1):
+                progress(k + 1, cycles)
+    finally:
+        for bus in buses:
+            bus.shutdown()
+    return done
+
+
+# --- one node per process, real time -------------------------------------------------------------
+
+
+class Shutdown:
+    """SIGINT/SIGTERM set an event instead of killing the process mid-write."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> threading.Event:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self.event
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.event.set()
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+
+
+def run_fcc(
+    bus: can.BusABC,
+    fcc: FccNode,
+    period: float,
+    cycles: int,
+    stop: threading.Event,
+    progress: Progress | None = None,
+) -> int:
+    """Send a SYNC every ``period`` seconds (absolute schedule: no drift)."""
+    start = time.perf_counter()
+    every = max(cycles // 100, 1)
+    k = 0
+    for k in range(cycles):
+        if stop.is_set():
+            return k
+        target = start + k * period
+        delay = target - time.perf_counter()
+        if delay > 0:
+            stop.wait(delay)
+        bus.send(fcc.command(k))
+        if progress is not None and k % every == 0:
+            progress(k + 1, cycles)
+    return cycles
+
+
+def run_node(
+    bus: can.BusABC,
+    node: EcuNode | GatewayNode,
+    stop: threading.Event,
+    idle_timeout: float | None = None,
+) -> None:
+    """Answer frames until ``stop`` is set (or nothing was received for ``idle_timeout``)."""
+    last = time.monotonic()
+    while not stop.is_set():
+        msg = bus.recv(timeout=0.05)
+        if msg is None:
+            if idle_timeout is not None and time.monotonic() - last > idle_timeout:
+                return
+            continue
+        last = time.monotonic()
+        for out in node.on_message(msg):
+            try:
+                bus.send(out)
+            except can.CanError:
+                pass  # a full TX queue must not stop the node; the next cycle sends again

@@ -1,0 +1,132 @@
+"""The simulated rig nodes, sans bus: frames in, frames out.
+
+* :class:`FccNode`: the flight-control computer. Its command frame of cycle ``k`` is the SYNC
+  of the loop: every ECU steps on it and every gateway aligns on its cycle counter.
+* :class:`EcuNode`: one actuator ECU. On each command it samples its position (the frame of
+  cycle ``k`` carries ``y[k]``), sends it with the command's cycle counter, and applies
+  ``u[k] + f[k]`` with its disturbance ``d[k]`` for one period (exact discrete model).
+
+Both take their scenario as arrays indexed by the unwrapped cycle; a node that runs past the
+end of its scenario holds the last sample. The runtime (:mod:`gateway.runtime`) owns the bus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from gateway.bus.codec import CommandFrame, EcuStatus, FrameCodec
+from gateway.errors import FrameError
+from gateway.models import AgentModel, FloatArray
+from gateway.monitor import CYCLE_MODULO
+from sim_ecus.plant import ActuatorPlant
+
+
+class FccNode:
+    """Sends ``FCC_Command`` for cycle ``k`` with ``u[k]`` of every agent."""
+
+    def __init__(self, codec: FrameCodec, agent_ids: Sequence[int], commands: FloatArray) -> None:
+        self.codec = codec
+        self.agent_ids = tuple(agent_ids)
+        self.commands = np.asarray(commands, dtype=np.float64)
+        self.saturated = 0
+
+    @property
+    def cycles(self) -> int:
+        return int(self.commands.shape[0])
+
+    def command(self, cycle: int) -> can.Message:
+        row = self.commands[min(cycle, self.cycles - 1)]
+        encoded = self.codec.encode_command(
+            cycle % CYCLE_MODULO,
+            cycle % 16,
+            {j: float(row[c]) for c, j in enumerate(self.agent_ids)},
+        )
+        self.saturated += encoded.saturated
+        return encoded.message
+
+
+@dataclass
+class EcuFaults:
+    """Misbehaviour to inject (tests and rig drills): cycles to stay silent, frames to spoil."""
+
+    silent: set[int] = field(default_factory=set)
+    corrupt: dict[int, str] = field(default_factory=dict)  # cycle -> "crc"|"length"|"counter"
+
+
+class EcuNode:
+    """An actuator ECU answering each command with its position frame."""
+
+    def __init__(
+        self,
+        codec: FrameCodec,
+        model: AgentModel,
+        dt: float,
+        disturbance: FloatArray,
+        fault: FloatArray,
+        faults: EcuFaults | None = None,
+    ) -> None:
+        self.codec = codec
+        self.agent = model.agent_id
+        self.plant = ActuatorPlant(model, dt, runs=1)
+        self.disturbance = np.asarray(disturbance, dtype=np.float64)
+        self.fault = np.asarray(fault, dtype=np.float64)
+        self.injected = faults or EcuFaults()
+        self.alive = 0
+        self.cycle: int | None = None
+        self.saturated = 0
+        self.bad_commands = 0
+
+    def _unwrap(self, counter: int) -> int:
+        if self.cycle is None:
+            return counter
+        delta = (counter - self.cycle + CYCLE_MODULO // 2) % CYCLE_MODULO - CYCLE_MODULO // 2
+        return self.cycle + delta
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError:
+            self.bad_commands += msg.arbitration_id == self.codec.frame_id("command")
+            return []
+        if not isinstance(frame, CommandFrame):
+            return []
+        return self.on_command(frame)
+
+    def on_command(self, frame: CommandFrame) -> list[can.Message]:
+        cycle = self._unwrap(frame.cycle)
+        if self.cycle is not None and cycle <= self.cycle:
+            return []  # a repeated command: the actuator has already stepped on it
+        self.cycle = cycle
+        k = min(cycle, self.disturbance.shape[0] - 1)
+        u = frame.commands[self.agent]
+        y = self.plant.step(np.array([u]), self.disturbance[k : k + 1], self.fault[k : k + 1])
+        if cycle in self.injected.silent:
+            return []
+        alive = self.alive
+        self.alive = (self.alive + 1) % 16
+        kind = self.injected.corrupt.get(cycle)
+        if kind == "counter":
+            alive = (alive + 5) % 16
+        encoded = self.codec.encode_position(
+            self.agent, frame.cycle, alive, EcuStatus.OK, float(y[0])
+        )
+        self.saturated += encoded.saturated
+        msg = encoded.message
+        if kind == "crc":
+            msg.data[0] ^= 0x5A
+        elif kind == "length":
+            msg = can.Message(
+                arbitration_id=msg.arbitration_id, data=msg.data[:6], is_extended_id=False
+            )
+        return [msg]
+
+
+def scenario_arrays(
+    agent_ids: Sequence[int], u: FloatArray, d: FloatArray, f: FloatArray
+) -> Mapping[int, tuple[FloatArray, FloatArray]]:
+    """Per agent ``(d, f)`` columns of a one-run :class:`gateway.scenario.Signals`."""
+    return {j: (d[:, 0, c], f[:, 0, c]) for c, j in enumerate(agent_ids)}
