@@ -6,7 +6,7 @@ frames on the bus (decoded like any other node would), not from the gateways' in
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,7 +18,7 @@ from gateway.evaluation import Outcome, outcomes
 from gateway.models import FloatArray
 from gateway.monitor import CYCLE_MODULO, GatewayMonitor, MonitorConfig
 from gateway.recording import GatewayRecorder
-from gateway.runtime import GatewayNode, StatusObserver, run_embedded
+from gateway.runtime import GatewayNode, Listener, StatusObserver, run_embedded
 from gateway.scenario import Scenario, Signals, generate
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
@@ -51,6 +51,7 @@ def build_and_run(
     channel: str = "hil-fdi",
     progress: Callable[[int, int], None] | None = None,
     codec: FrameCodec | None = None,
+    listeners: Sequence[Listener] = (),
 ) -> HilRun:
     """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus."""
     codec = codec or FrameCodec(agents=system.agent_ids)
@@ -92,7 +93,11 @@ def build_and_run(
     observer = StatusObserver(codec)
     try:
         done = run_embedded(
-            fcc, [observer, *ecus.values(), *gateways.values()], channel, signals.cycles, progress
+            fcc,
+            [observer, *ecus.values(), *gateways.values(), *listeners],
+            channel,
+            signals.cycles,
+            progress,
         )
     finally:
         for g in gateways.values():

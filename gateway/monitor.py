@@ -265,7 +265,12 @@ class GatewayMonitor:
                 source_state[j] = State.COMM_LOST
                 self.health[j].missing += 1
         positions = np.array([p.positions.get(j, np.nan) for j in self.members])
-        z = positions @ self._z_map.T
+        # z_i from the positions that exist (NaN * 0 would poison every component), NaN where
+        # a component lacks its own position or the neighbour's.
+        z = np.nan_to_num(positions) @ self._z_map.T
+        missing = np.isnan(positions)
+        z[missing[0] | missing] = np.nan
+        z[0] = positions[0]
         own = self.members[0]
         available = np.zeros(m, dtype=bool)
         reason: list[State] = []

@@ -181,7 +181,13 @@ class StatusObserver:
 # --- embedded: all nodes in one thread on the virtual bus ---------------------------------------
 
 
-Node = EcuNode | GatewayNode | StatusObserver
+class Listener(Protocol):
+    """Anything that takes frames off a bus and may answer with frames."""
+
+    def on_message(self, msg: can.Message) -> list[can.Message]: ...
+
+
+Node = EcuNode | GatewayNode | StatusObserver | Listener
 
 
 def run_embedded(

@@ -2,12 +2,26 @@
 
 from __future__ import annotations
 
+import gc
+import logging
+import os
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import can.interfaces.virtual
 import pytest
 
-from gateway.config import load_system
+from gateway.cli import calibration_scenario
+from gateway.config import load_scenario, load_system
+from gateway.decision import Persistence
+from gateway.scenario import generate
+from gateway.simulate import simulate
 from gateway.synthesis import DiscreteSynthesis
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
+from gateway.thresholds import Thresholds, calibrate
 
 
 @pytest.fixture(scope="session")
@@ -23,3 +37,70 @@ def designs(system: SystemConfig) -> dict[int, FilterDesign]:
         assert o.design is not None, o.status
         result[o.agent_id] = o.design
     return result
+
+
+CALIBRATION_SEEDS = list(range(1000, 1020))
+
+
+@pytest.fixture(scope="session")
+def thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresholds:
+    """Thresholds as ``hil-fdi calibrate`` makes them: 20 fault-free runs of 60 s."""
+    scenario = calibration_scenario(load_scenario(), 60.0)
+    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
+    signals = generate(scenario, system.agent_ids, system.frame_period, bounds, CALIBRATION_SEEDS)
+    return calibrate(
+        simulate(system, designs, signals),
+        designs,
+        warmup=1.0,
+        margin=0.25,
+        persistence=Persistence(3, 5),
+        model_hash=system.model_hash,
+    )
+
+
+def _children() -> set[int]:
+    """Live child processes of this test process (from /proc, no extra dependency)."""
+    me = str(os.getpid())
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[1] == me and fields[0] != "Z":
+            found.add(int(stat.parent.name))
+    return found
+
+
+class _UnclosedBuses(logging.Handler):
+    """python-can warns from ``BusABC.__del__`` when a bus was dropped without shutdown()."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.seen: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if "not properly shut down" in record.getMessage():
+            self.seen.append(record.getMessage())
+
+
+@pytest.fixture(autouse=True)
+def no_leaks() -> Iterator[None]:
+    """Fail a test that leaves a CAN bus, a thread or a child process behind."""
+    threads = {t.ident for t in threading.enumerate()}
+    children = _children()
+    unclosed = _UnclosedBuses()
+    logger = logging.getLogger("can")
+    logger.addHandler(unclosed)
+    try:
+        yield
+        gc.collect()
+    finally:
+        logger.removeHandler(unclosed)
+    assert not unclosed.seen, f"buses not shut down: {unclosed.seen}"
+    open_channels = dict(can.interfaces.virtual.channels)
+    assert not open_channels, f"virtual CAN channels left open: {sorted(open_channels)}"
+    extra_threads = [t for t in threading.enumerate() if t.ident not in threads and t.is_alive()]
+    assert not extra_threads, f"threads left running: {extra_threads}"
+    extra_children = _children() - children
+    assert not extra_children, f"child processes left running: {sorted(extra_children)}"

@@ -47,3 +47,75 @@ def test_design_writes_a_verified_artifact(
     assert data["format"] == "hil-fdi-design/2"
     assert [g["agent_id"] for g in data["gateways"]] == [1, 2, 3]
     assert all(g["verification"]["accepted"] for g in data["gateways"])
+
+
+def test_every_hil_subcommand_explains_itself(capsys: pytest.CaptureFixture[str]) -> None:
+    for command in ("fcc", "ecu", "gateway", "demo", "bench"):
+        with pytest.raises(SystemExit) as exc:
+            main([command, "--help"])
+        assert exc.value.code == 0
+        out = capsys.readouterr().out
+        assert "--interface" in out or command == "bench"
+
+
+def test_demo_on_the_embedded_bus_prints_the_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(
+        "name: tiny\nduration: 2.0\nseed: 3\n"
+        "faults:\n  - {agent: 2, kind: step, onset: 1.0, size: 0.3}\n"
+    )
+    monkeypatch.chdir(tmp_path)  # artifacts/ and runs/ are made here
+    code = main(["demo", "--scenario", str(scenario), "--out-dir", str(tmp_path / "run")])
+    out = capsys.readouterr().out
+    # Agent 2's fault is found by all three gateways; nothing else is blamed.
+    assert code == 0, out
+    assert out.count("yes") == 3
+    assert "no false alarm" in out
+    assert sorted(p.name for p in (tmp_path / "run").glob("*.rrd")) == [
+        "gateway_1.rrd",
+        "gateway_2.rrd",
+        "gateway_3.rrd",
+    ]
+
+
+def test_bench_prints_its_figures(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "--cycles", "300"]) == 0
+    out = capsys.readouterr().out
+    assert "frames/s per gateway" in out and "bus ceiling" in out
+
+
+def test_gateway_refuses_a_design_for_another_configuration(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import yaml
+
+    from gateway.config import preset_path
+
+    design = tmp_path / "d.json"
+    assert main(["design", "--out", str(design)]) == 0
+    data = yaml.safe_load(preset_path().read_text())
+    data["frame_period"] = 0.002
+    config = tmp_path / "other.yaml"
+    config.write_text(yaml.safe_dump(data))
+    code = main(
+        [
+            "gateway",
+            "--agent",
+            "1",
+            "--config",
+            str(config),
+            "--design",
+            str(design),
+            "--interface",
+            "virtual",
+            "--channel",
+            "x",
+        ]
+    )
+    assert code == 2
+    assert "run 'hil-fdi design' again" in capsys.readouterr().err

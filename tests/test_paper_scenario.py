@@ -7,36 +7,18 @@ import pytest
 
 from gateway.cli import calibration_scenario
 from gateway.config import load_scenario
-from gateway.decision import Persistence
 from gateway.evaluation import evaluate
 from gateway.scenario import generate
 from gateway.simulate import simulate
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
-from gateway.thresholds import Thresholds, calibrate
+from gateway.thresholds import Thresholds
 
-CALIBRATION_SEEDS = list(range(1000, 1020))
 VALIDATION_SEEDS = list(range(5000, 5010))
 
 
 def _bounds(system: SystemConfig) -> dict[int, float]:
     return {j: m.disturbance_bound for j, m in system.models.items()}
-
-
-@pytest.fixture(scope="module")
-def thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresholds:
-    scenario = calibration_scenario(load_scenario(), 60.0)
-    signals = generate(
-        scenario, system.agent_ids, system.frame_period, _bounds(system), CALIBRATION_SEEDS
-    )
-    return calibrate(
-        simulate(system, designs, signals),
-        designs,
-        warmup=1.0,
-        margin=0.25,
-        persistence=Persistence(3, 5),
-        model_hash=system.model_hash,
-    )
 
 
 @pytest.mark.slow
