@@ -247,7 +247,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 cells[(i, alpha, phi)] = "NO"
             else:
                 d = verify(result.design, system.models, params.lambdas)
-                ok = not any("exceeds" in r or "stable" in r for r in d.verification.reasons)
+                ok = not any(
+                    "exceeds" in r or "stable" in r or "pole region" in r
+                    for r in d.verification.reasons
+                )
                 cells[(i, alpha, phi)] = "OK" if ok else "NV"
             done += 1
             progress.update(done, total, f"agent {i} α={alpha:g} φ={phi:g}")

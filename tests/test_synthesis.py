@@ -107,3 +107,6 @@ def test_paper_theorem1_gives_an_honest_result(system: SystemConfig) -> None:
     # ... so Theorem 1 cannot beat r = 0, and the verification says so.
     assert v.margin_over_trivial <= 1e-6
     assert not v.accepted
+    # And at α = 0.1 the LMIs ask every closed-loop pole left of -0.05, the EHA's own pole at
+    # -0.0093 rad/s included: the solver's "feasible" is tolerance, and verification says so.
+    assert any("pole region" in r for r in v.reasons)

@@ -138,10 +138,20 @@ def verify(
         radius = spectral_abscissa(loop.A)
         loop_margin = -radius
         margin = -spectral_abscissa(design.A)
-    if not (loop_margin > 0 and margin > 0):
+    stable = loop_margin > 0 and margin > 0
+    if not stable:
         reasons.append(
             f"not stable (filter margin {margin:.3g}, closed-loop margin {loop_margin:.3g})"
         )
+    alpha = design.parameters.get("alpha")
+    if design.dt is None and alpha is not None and not radius < -alpha / 2:
+        # Theorem 1's α P term places every closed-loop eigenvalue left of -α/2, the plant's
+        # own modes included: a "solution" that does not is solver tolerance, not a proof.
+        reasons.append(
+            f"violates its own pole region: a closed-loop eigenvalue has real part"
+            f" {radius:.4g}, the LMIs require < -α/2 = {-alpha / 2:.4g}"
+        )
+    if not stable:
         nan = float("nan")
         verified = Norms(nan, nan, nan, nan)
         objective = trivial = float("inf")
