@@ -21,6 +21,7 @@ import time
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,10 +34,10 @@ from gateway.evaluation import Outcome, alarm_series, evaluate
 from gateway.progress import ProgressLine
 from gateway.scenario import Scenario, generate
 from gateway.simulate import SimulationResult, simulate
-from gateway.synthesis import DesignOutcome, synthesis
 from gateway.synthesis.design import FilterDesign
-from gateway.synthesis.paper import paper_design
-from gateway.synthesis.verify import verify
+
+if TYPE_CHECKING:
+    from gateway.synthesis.methods import DesignOutcome
 from gateway.system import PaperParameters, SystemConfig
 from gateway.thresholds import Thresholds, calibrate
 
@@ -162,6 +163,8 @@ DESIGN_HEADERS = [
 def run_design(
     system: SystemConfig, method: str, params: PaperParameters | None, quiet: bool = False
 ) -> list[DesignOutcome]:
+    from gateway.synthesis.methods import synthesis  # noqa: PLC0415 (cvxpy is slow to import)
+
     progress = ProgressLine(f"design ({method})")
     outcomes = synthesis("paper" if method == "paper" else "discrete", params).design(
         system, None if quiet else progress.message
@@ -230,6 +233,9 @@ def ensure_design(system: SystemConfig, path: Path) -> dict[int, FilterDesign]:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from gateway.synthesis.paper import paper_design  # noqa: PLC0415 (cvxpy is slow to import)
+    from gateway.synthesis.verify import verify  # noqa: PLC0415
+
     system = load_system(args.config)
     agents = args.agents or list(system.agent_ids)
     grid = [(a, p) for a in args.alphas for p in args.phis]

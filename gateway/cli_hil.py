@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 
 from gateway.bus.codec import CommandFrame, FrameCodec, PositionFrame, bus_load
 from gateway.config import load_scenario, load_system, preset_path
@@ -24,7 +25,6 @@ from gateway.errors import ConfigError
 from gateway.hil import build_and_run, bus_outcomes
 from gateway.monitor import GatewayMonitor, MonitorConfig
 from gateway.progress import ProgressLine
-from gateway.recording import GatewayRecorder
 from gateway.runtime import GatewayNode, Shutdown, StatusObserver, run_fcc, run_node
 from gateway.scenario import generate
 from gateway.system import SystemConfig
@@ -96,16 +96,28 @@ def cmd_ecu(args: argparse.Namespace) -> int:
     _, signals = _signals(system, args.scenario)
     codec = FrameCodec(agents=system.agent_ids)
     c = signals.column(args.agent)
+    resume = None
+    if args.resume:
+        # The commands as the bus carries them (13-bit), exactly what the running ECU applied.
+        fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
+        resume = np.array(
+            [
+                codec.decode(fcc.command(k)).commands[args.agent]  # type: ignore[union-attr]
+                for k in range(signals.cycles)
+            ]
+        )
     node = EcuNode(
         codec,
         system.models[args.agent],
         system.frame_period,
         signals.d[:, 0, c],
         signals.f[:, 0, c],
+        resume_commands=resume,
     )
     bus = open_bus(args)
     try:
         with Shutdown() as stop:
+            print(f"ecu {args.agent}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
             run_node(bus, node, stop, idle_timeout=args.idle_timeout)
     finally:
         bus.shutdown()
@@ -124,6 +136,8 @@ def make_gateway(args: argparse.Namespace, system: SystemConfig, codec: FrameCod
     th = thresholds.gateways[args.agent]
     recorder = None
     if args.record or args.connect:
+        from gateway.recording import GatewayRecorder  # rerun is slow to import: only if asked
+
         path = Path(args.record) / f"gateway_{args.agent}.rrd" if args.record else None
         recorder = GatewayRecorder(
             args.agent,
@@ -150,7 +164,12 @@ def cmd_gateway(args: argparse.Namespace) -> int:
     bus = open_bus(args)
     try:
         with Shutdown() as stop:
-            run_node(bus, node, stop, idle_timeout=args.idle_timeout)
+            print(
+                f"gateway {args.agent}: listening on {bus.channel_info}",
+                file=sys.stderr,
+                flush=True,
+            )
+            run_node(bus, node, stop, idle_timeout=args.idle_timeout, period=system.frame_period)
     finally:
         node.close()  # flushes the recording, also on SIGINT/SIGTERM
         bus.shutdown()
@@ -372,6 +391,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         ensure_thresholds,
         table,
     )
+    from gateway.recording import GatewayRecorder
 
     system = load_system(args.config)
     scenario = load_scenario()
@@ -496,6 +516,12 @@ def add_parsers(sub: Any, common: Any) -> None:
     )
     node_args(p)
     p.add_argument("--agent", type=int, required=True, help="agent id of this ECU")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="restarted mid-run: bring the actuator to the first command's cycle by"
+        " replaying the scenario's commands (the actuator kept moving meanwhile)",
+    )
     p.add_argument(
         "--idle-timeout",
         type=float,

@@ -41,13 +41,33 @@ def preset_path(name: str = DEFAULT_PRESET) -> Path:
 
 
 def load_system(path: Path | str | None = None) -> SystemConfig:
-    """Load a system configuration; ``None`` loads the paper preset shipped in the package."""
+    """Load a system configuration; ``None`` loads the paper preset shipped in the package.
+
+    A file may start from another with ``base: <file>`` (a path relative to it, or the name of
+    a preset shipped in the package) and override top-level fields, e.g. ``frame_period``.
+    """
     source = Path(path) if path is not None else preset_path()
-    data = read_yaml(source)
+    data = _with_base(source, read_yaml(source), depth=0)
     try:
         return system_from_mapping(data)
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from exc
+
+
+def _with_base(source: Path, data: Any, depth: int) -> Any:
+    if not isinstance(data, Mapping) or "base" not in data:
+        return data
+    if depth > 4:
+        raise ConfigError(f"{source}: base: expected at most 5 levels of base files")
+    name = str(data["base"])
+    base_path = (source.parent / name) if (source.parent / name).exists() else preset_path(name)
+    if not base_path.exists():
+        raise ConfigError(
+            f"{source}: base: expected a file next to it or a preset in the package, got {name!r}"
+        )
+    merged = dict(_with_base(base_path, read_yaml(base_path), depth + 1))
+    merged.update({k: v for k, v in data.items() if k != "base"})
+    return merged
 
 
 def _require(mapping: Mapping[str, Any], key: str, where: str) -> Any:

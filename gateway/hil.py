@@ -17,7 +17,6 @@ from gateway.bus.codec import AgentState, FrameCodec
 from gateway.evaluation import Outcome, outcomes
 from gateway.models import FloatArray
 from gateway.monitor import CYCLE_MODULO, GatewayMonitor, MonitorConfig
-from gateway.recording import GatewayRecorder
 from gateway.runtime import GatewayNode, Listener, StatusObserver, run_embedded
 from gateway.scenario import Scenario, Signals, generate
 from gateway.synthesis.design import FilterDesign
@@ -80,6 +79,8 @@ def build_and_run(
         th = thresholds.gateways[i]
         recorder = None
         if record_dir is not None:
+            from gateway.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
+
             path = record_dir / f"gateway_{i}.rrd"
             recorder = GatewayRecorder(
                 i, designs[i].members, th.upper, th.lower, recording_id, path=path

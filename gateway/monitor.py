@@ -330,3 +330,8 @@ class GatewayMonitor:
     @property
     def states(self) -> tuple[State, ...]:
         return self._states
+
+    @property
+    def last_counter(self) -> int:
+        """Cycle counter (mod 4096) of the latest SYNC, 0 before any."""
+        return 0 if self._sync is None else self._sync % CYCLE_MODULO

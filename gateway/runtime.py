@@ -31,7 +31,7 @@ from gateway.bus.codec import (
     StatusFrame,
 )
 from gateway.errors import FrameError
-from gateway.monitor import COMMAND, CycleReport, GatewayMonitor, State
+from gateway.monitor import COMMAND, CycleReport, GatewayMonitor
 from sim_ecus.nodes import EcuNode, FccNode
 
 Progress = Callable[[int, int], None]
@@ -82,7 +82,8 @@ class GatewayNode:
         self._source_of = {codec.frame_id("command"): COMMAND}
         for j in monitor.members:
             self._source_of[codec.frame_id("position", j)] = j
-        self._slots = {j: State.NOT_READY for j in monitor.members}
+        self._last_sync: float | None = None
+        self._last_lost: float | None = None
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         self.counters.received += 1
@@ -98,6 +99,10 @@ class GatewayNode:
             self.events.append(str(exc))
             return []
         if isinstance(frame, CommandFrame):
+            self._last_sync = time.monotonic()
+            if self._last_lost is not None:
+                self.events.append("SYNC back: re-synchronising")
+                self._last_lost = None
             reports = self.monitor.on_command(
                 frame.cycle, frame.alive, frame.commands, msg.timestamp
             )
@@ -110,6 +115,25 @@ class GatewayNode:
                 self.counters.foreign += 1
             reports = []
         return self._emit(reports)
+
+    def on_idle(self, now: float, sync_timeout: float, status_interval: float) -> list[can.Message]:
+        """Real-time watchdog: no SYNC for ``sync_timeout`` s means the FCC is lost.
+
+        Then every monitored agent is COMM_LOST (nothing can be evaluated without commands),
+        reported every ``status_interval`` s until the SYNC is back.
+        """
+        if self._last_sync is None or now - self._last_sync < sync_timeout:
+            return []
+        if self._last_lost is not None and now - self._last_lost < status_interval:
+            return []
+        if self._last_lost is None:
+            self.events.append(f"no SYNC for {now - self._last_sync:.3f} s: FCC lost")
+        self._last_lost = now
+        states = {j: AgentState.COMM_LOST for j in self.monitor.members}
+        counter = self.monitor.last_counter
+        msg = self.codec.encode_status(self.agent, counter, self.alive, states).message
+        self.alive = (self.alive + 1) % 16
+        return [msg]
 
     def _emit(self, reports: Sequence[CycleReport]) -> list[can.Message]:
         out: list[can.Message] = []
@@ -299,18 +323,32 @@ def run_node(
     node: EcuNode | GatewayNode,
     stop: threading.Event,
     idle_timeout: float | None = None,
+    period: float = 0.001,
 ) -> None:
-    """Answer frames until ``stop`` is set (or nothing was received for ``idle_timeout``)."""
+    """Answer frames until ``stop`` is set (or nothing was received for ``idle_timeout``).
+
+    A gateway also watches the SYNC: 20 periods (at least 50 ms) without one and it reports
+    every agent COMM_LOST each 10 periods until the FCC is back.
+    """
     last = time.monotonic()
+    sync_timeout = max(20 * period, 0.05)
     while not stop.is_set():
-        msg = bus.recv(timeout=0.05)
+        msg = bus.recv(timeout=min(0.05, sync_timeout / 2))
+        now = time.monotonic()
+        if isinstance(node, GatewayNode):
+            for out in node.on_idle(now, sync_timeout, 10 * period):
+                _send(bus, out)
         if msg is None:
-            if idle_timeout is not None and time.monotonic() - last > idle_timeout:
+            if idle_timeout is not None and now - last > idle_timeout:
                 return
             continue
-        last = time.monotonic()
+        last = now
         for out in node.on_message(msg):
-            try:
-                bus.send(out)
-            except can.CanError:
-                pass  # a full TX queue must not stop the node; the next cycle sends again
+            _send(bus, out)
+
+
+def _send(bus: can.BusABC, msg: can.Message) -> None:
+    try:
+        bus.send(msg)
+    except can.CanError:
+        pass  # a full TX queue must not stop the node; the next cycle sends again

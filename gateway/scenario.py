@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import scipy.signal as sps
 
 from gateway.errors import ConfigError
 from gateway.models import FloatArray
@@ -196,6 +195,8 @@ def _commands(
 def _disturbance(
     n: int, dt: float, rng: np.random.Generator, bound: float, bandwidth_hz: float
 ) -> FloatArray:
+    import scipy.signal as sps  # noqa: PLC0415 (half a second to import; only here)
+
     nyquist = 0.5 / dt
     b, a = sps.butter(2, min(bandwidth_hz / nyquist, 0.99))
     # Run the filter 1 s ahead so the disturbance is stationary from t = 0.

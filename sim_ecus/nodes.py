@@ -68,8 +68,13 @@ class EcuNode:
         disturbance: FloatArray,
         fault: FloatArray,
         faults: EcuFaults | None = None,
+        resume_commands: FloatArray | None = None,
     ) -> None:
         self.codec = codec
+        # A restarted ECU process: the actuator kept moving while its software was down. With
+        # the commands the FCC sent (the scenario's, as the bus carried them), the first
+        # command's cycle tells how far to bring the plant forward before answering.
+        self.resume_commands = resume_commands
         self.agent = model.agent_id
         self.plant = ActuatorPlant(model, dt, runs=1)
         self.disturbance = np.asarray(disturbance, dtype=np.float64)
@@ -100,6 +105,13 @@ class EcuNode:
         cycle = self._unwrap(frame.cycle)
         if self.cycle is not None and cycle <= self.cycle:
             return []  # a repeated command: the actuator has already stepped on it
+        if self.cycle is None and self.resume_commands is not None:
+            for past in range(min(cycle, self.resume_commands.shape[0])):
+                self.plant.step(
+                    self.resume_commands[past : past + 1],
+                    self.disturbance[past : past + 1],
+                    self.fault[past : past + 1],
+                )
         self.cycle = cycle
         k = min(cycle, self.disturbance.shape[0] - 1)
         u = frame.commands[self.agent]

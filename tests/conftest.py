@@ -18,8 +18,8 @@ from gateway.config import load_scenario, load_system
 from gateway.decision import Persistence
 from gateway.scenario import generate
 from gateway.simulate import simulate
-from gateway.synthesis import DiscreteSynthesis
 from gateway.synthesis.design import FilterDesign
+from gateway.synthesis.methods import DiscreteSynthesis
 from gateway.system import SystemConfig
 from gateway.thresholds import Thresholds, calibrate
 

@@ -1,0 +1,268 @@
+"""The HIL loop as separate OS processes on a real SocketCAN ``vcan0``, watched by candump.
+
+Run with ``bash scripts/vcan-tests``: natively where ``vcan0`` can be created, otherwise inside
+a VM (virtme-ng + qemu) whose kernel has ``vcan.ko``. The frame rate is 100 Hz
+(``gateway/presets/paper_100hz.yaml``): code runs about 12x slower in the software-emulated
+VM. An independent peer, can-utils' ``candump -L``, logs the bus; the test decodes that log
+with cantools and the DBC, never with the project's codec.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import cantools
+import pytest
+
+from gateway.bus.codec import default_dbc_path
+from gateway.cli import main
+from gateway.config import preset_path
+
+pytestmark = pytest.mark.vcan
+
+CHANNEL = "vcan0"
+CONFIG = preset_path("paper_100hz.yaml")
+PERIOD = 0.01
+STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
+HOW = (
+    "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
+    " SocketCAN), or create vcan0: 'sudo modprobe vcan && sudo ip link add dev vcan0 type vcan"
+    " && sudo ip link set up vcan0'"
+)
+
+
+def _vcan_problem() -> str | None:
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except (AttributeError, OSError) as exc:
+        return f"this kernel has no SocketCAN (socket(AF_CAN) failed: {exc})"
+    s.close()
+    if not Path(f"/sys/class/net/{CHANNEL}").exists():
+        return f"SocketCAN works but there is no {CHANNEL} interface"
+    if shutil.which("candump") is None:
+        return "candump (Debian package can-utils) is not installed"
+    return None
+
+
+@pytest.fixture(scope="module")
+def vcan() -> str:
+    problem = _vcan_problem()
+    if problem is not None:
+        message = f"{problem}; {HOW}"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true: the vcan tests must run, but {message}")
+        pytest.skip(message)
+    return CHANNEL
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """Design and thresholds for the 100 Hz configuration.
+
+    ``scripts/vcan-tests`` makes them on the host before it boots the VM (``HIL_FDI_VCAN_ARTIFACTS``):
+    the VM would take minutes for the same numbers. Otherwise they are made here.
+    """
+    given = os.environ.get("HIL_FDI_VCAN_ARTIFACTS")
+    if given:
+        return Path(given) / "design.json", Path(given) / "thresholds.json"
+    out = tmp_path_factory.mktemp("artifacts")
+    design, thresholds = out / "design.json", out / "thresholds.json"
+    assert main(["design", "--config", str(CONFIG), "--out", str(design)]) == 0
+    assert main(["calibrate", "--config", str(CONFIG), "--design", str(design),
+                 "--runs", "20", "--duration", "60", "--out", str(thresholds)]) == 0
+    return design, thresholds
+
+
+class Rig:
+    """The node processes of one run, started as a user would start them."""
+
+    def __init__(self, workdir: Path, scenario: Path, design: Path, thresholds: Path) -> None:
+        self.workdir = workdir
+        self.scenario = scenario
+        self.design = design
+        self.thresholds = thresholds
+        self.procs: dict[str, subprocess.Popen[str]] = {}
+        self.candump: subprocess.Popen[bytes] | None = None
+        self.log = workdir / "candump.log"
+
+    def _bus(self) -> list[str]:
+        return ["--interface", "socketcan", "--channel", CHANNEL]
+
+    def start(self, name: str, argv: list[str]) -> None:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "gateway", *argv], stderr=subprocess.PIPE, text=True,
+            stdout=(self.workdir / f"{name}.out").open("w"),
+        )
+        self.procs[name] = proc
+        assert proc.stderr is not None
+        deadline = time.monotonic() + 180  # imports are slow in an emulated VM
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if not line:
+                raise AssertionError(f"{name} exited before listening (code {proc.wait()})")
+            if "listening on" in line:
+                return
+        raise AssertionError(f"{name} did not start within 180 s")
+
+    def gateway(self, agent: int) -> None:
+        self.start(f"gateway_{agent}", [
+            "gateway", "--agent", str(agent), "--config", str(CONFIG), *self._bus(),
+            "--design", str(self.design), "--thresholds", str(self.thresholds),
+            "--warmup-cycles", "50", "--record", str(self.workdir), "--recording-id", "vcan",
+        ])
+
+    def ecu(self, agent: int, *, resume: bool = False) -> None:
+        self.start(f"ecu_{agent}", [
+            "ecu", "--agent", str(agent), "--config", str(CONFIG), *self._bus(),
+            "--scenario", str(self.scenario), *(["--resume"] if resume else []),
+        ])
+
+    def start_candump(self) -> None:
+        self.candump = subprocess.Popen(["candump", "-L", CHANNEL],
+                                        stdout=self.log.open("wb"))
+        time.sleep(0.5)
+
+    def fcc(self) -> subprocess.Popen[bytes]:
+        return subprocess.Popen(
+            [sys.executable, "-m", "gateway", "fcc", "--config", str(CONFIG), *self._bus(),
+             "--scenario", str(self.scenario)],
+            stdout=(self.workdir / "fcc.out").open("w"), stderr=subprocess.STDOUT,
+        )
+
+    def stop(self, name: str, sig: int = signal.SIGTERM) -> int:
+        proc = self.procs.pop(name)
+        proc.send_signal(sig)
+        code = proc.wait(timeout=60)
+        if proc.stderr is not None:
+            (self.workdir / f"{name}.err").write_text(proc.stderr.read())
+        return code
+
+    def close(self) -> dict[str, int]:
+        codes = {name: self.stop(name) for name in list(self.procs)}
+        if self.candump is not None:
+            self.candump.send_signal(signal.SIGINT)
+            self.candump.wait(timeout=30)
+        return codes
+
+
+@pytest.fixture
+def rig(vcan: str, artifacts: tuple[Path, Path], tmp_path: Path) -> Iterator[Rig]:
+    design, thresholds = artifacts
+    scenario = tmp_path / "scenario.yaml"
+    r = Rig(tmp_path, scenario, design, thresholds)
+    yield r
+    for proc in r.procs.values():  # a failed test must not leave processes behind
+        proc.kill()
+        proc.wait()
+    if r.candump is not None and r.candump.poll() is None:
+        r.candump.kill()
+        r.candump.wait()
+
+
+def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
+    """``(timestamp, id, data)`` from a ``candump -L`` log: ``(t) vcan0 123#0011...``."""
+    frames = []
+    for line in path.read_text().splitlines():
+        stamp, _, frame = line.split()
+        can_id, _, data = frame.partition("#")
+        frames.append((float(stamp.strip("()")), int(can_id, 16), bytes.fromhex(data)))
+    return frames
+
+
+def status_history(frames: list[tuple[float, int, bytes]], gateway: int, agent: int
+                   ) -> list[tuple[int, float, str]]:
+    """(cycle, time, state) of gateway's verdicts about agent, decoded with cantools."""
+    db = cantools.database.load_file(str(default_dbc_path()), strict=True)
+    message = db.get_message_by_name(f"GW_Status_{gateway}")
+    return [
+        (int(sig["Cycle"]), t, STATE[int(sig[f"State_A{agent}"])])
+        for t, fid, data in frames if fid == message.frame_id
+        for sig in [message.decode(data, decode_choices=False)]
+    ]
+
+
+def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
+    rig.scenario.write_text(
+        "name: vcan\nduration: 14.0\nseed: 21\nfaults:\n"
+        "  - {agent: 1, kind: step, onset: 5.0, size: 0.3}\n"
+        "  - {agent: 2, kind: step, onset: 8.0, size: -0.3}\n"
+        "  - {agent: 3, kind: step, onset: 11.0, size: 0.3}\n"
+    )
+    rig.start_candump()
+    for i in (1, 2, 3):
+        rig.gateway(i)
+    for j in (1, 2, 3):
+        rig.ecu(j)
+    fcc = rig.fcc()
+    assert fcc.wait(timeout=300) == 0
+    time.sleep(1.0)
+    codes = rig.close()
+    assert all(code == 0 for code in codes.values()), codes  # clean SIGTERM shutdown
+    frames = read_candump(rig.log)
+    print(f"candump -L {CHANNEL}: {len(frames)} frames logged")
+    onsets = {1: 500, 2: 800, 3: 1100}
+    for gateway in (1, 2, 3):
+        for agent, onset in onsets.items():
+            h = status_history(frames, gateway, agent)
+            assert h, f"no GW_Status_{gateway} frames on {CHANNEL}"
+            first = next((c for c, _, s in h if s == "FAULT"), None)
+            print(f"GW_Status_{gateway}: agent {agent} fault at cycle {onset},"
+                  f" FAULT reported at cycle {first}")
+            assert first is not None and onset <= first <= onset + 10  # within 100 ms
+            assert all(s != "FAULT" for c, _, s in h if c < onset)  # isolated, no false alarm
+            assert all(s not in ("COMM_LOST", "DATA_INVALID") for c, _, s in h if c > 60)
+    # Cycle times on the bus: a SYNC every 10 ms, a status frame at least every 10 cycles.
+    sync = [t for t, fid, _ in frames if fid == 0x100]
+    gaps = sorted(b - a for a, b in itertools.pairwise(sync))
+    median = gaps[len(gaps) // 2]
+    print(f"FCC_Command: {len(sync)} frames, median period {median * 1e3:.2f} ms")
+    assert len(sync) == 1400
+    assert abs(median - PERIOD) < 0.1 * PERIOD
+    for gateway in (1, 2, 3):
+        cycles = [c for c, _, _ in status_history(frames, gateway, 1)]
+        assert max(b - a for a, b in itertools.pairwise(cycles)) <= 10
+    assert sorted(p.name for p in rig.workdir.glob("gateway_*.rrd")) == [
+        "gateway_1.rrd", "gateway_2.rrd", "gateway_3.rrd"]
+
+
+def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig) -> None:
+    rig.scenario.write_text("name: vcan-kill\nduration: 16.0\nseed: 22\n")
+    rig.start_candump()
+    for i in (1, 2, 3):
+        rig.gateway(i)
+    for j in (1, 2, 3):
+        rig.ecu(j)
+    fcc = rig.fcc()
+    time.sleep(5.0)
+    rig.stop("ecu_2", signal.SIGKILL)  # the ECU dies mid-run
+    killed = time.time()
+    time.sleep(2.0)
+    rig.ecu(2, resume=True)  # and is restarted; the actuator kept moving meanwhile
+    restarted = time.time()
+    assert fcc.wait(timeout=300) == 0
+    time.sleep(1.0)
+    rig.close()
+    frames = read_candump(rig.log)
+    for gateway in (1, 2, 3):
+        h = status_history(frames, gateway, 2)
+        lost = [(c, t) for c, t, s in h if s == "COMM_LOST"]
+        assert lost, f"gateway {gateway} never reported agent 2 COMM_LOST"
+        first_lost_t = lost[0][1]
+        print(f"GW_Status_{gateway}: agent 2 killed at {killed:.2f}, COMM_LOST at"
+              f" {first_lost_t:.2f} (cycle {lost[0][0]}); restarted at {restarted:.2f}")
+        # Within the 2-cycle deadline plus one status period of the 100 Hz loop.
+        assert first_lost_t - killed < 0.5
+        assert all(s != "FAULT" for _, _, s in h), "a lost ECU must never be reported FAULT"
+        after = [s for c, t, s in h if t > lost[-1][1]]
+        assert after and after[-1] == "OK", f"gateway {gateway} did not recover: {after[-5:]}"
+        for other in (1, 3):
+            assert all(s != "FAULT" for _, _, s in status_history(frames, gateway, other))
