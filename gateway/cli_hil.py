@@ -526,7 +526,7 @@ def add_parsers(sub: Any, common: Any) -> None:
         "--idle-timeout",
         type=float,
         default=None,
-        help="exit after this many seconds without a frame (default: run until signal)",
+        help="exit this many seconds after the last frame (default: run until a signal)",
     )
     p.set_defaults(func=cmd_ecu)
 
@@ -569,7 +569,7 @@ def add_parsers(sub: Any, common: Any) -> None:
         "--idle-timeout",
         type=float,
         default=None,
-        help="exit after this many seconds without a frame (default: run until signal)",
+        help="exit this many seconds after the last frame (default: run until a signal)",
     )
     p.set_defaults(func=cmd_gateway)
 

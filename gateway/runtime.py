@@ -84,6 +84,7 @@ class GatewayNode:
             self._source_of[codec.frame_id("position", j)] = j
         self._last_sync: float | None = None
         self._last_lost: float | None = None
+        self.last_activity: float | None = None  # monotonic time of the last SYNC
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         self.counters.received += 1
@@ -99,7 +100,7 @@ class GatewayNode:
             self.events.append(str(exc))
             return []
         if isinstance(frame, CommandFrame):
-            self._last_sync = time.monotonic()
+            self._last_sync = self.last_activity = time.monotonic()
             if self._last_lost is not None:
                 self.events.append("SYNC back: re-synchronising")
                 self._last_lost = None
@@ -325,12 +326,13 @@ def run_node(
     idle_timeout: float | None = None,
     period: float = 0.001,
 ) -> None:
-    """Answer frames until ``stop`` is set (or nothing was received for ``idle_timeout``).
+    """Answer frames until ``stop`` is set, or ``idle_timeout`` s after the node's last frame of
+    interest (the SYNC and positions; other gateways' status frames do not keep it alive, and it
+    may wait as long as it likes for the loop to start).
 
     A gateway also watches the SYNC: 20 periods (at least 50 ms) without one and it reports
     every agent COMM_LOST each 10 periods until the FCC is back.
     """
-    last = time.monotonic()
     sync_timeout = max(20 * period, 0.05)
     while not stop.is_set():
         msg = bus.recv(timeout=min(0.05, sync_timeout / 2))
@@ -339,10 +341,10 @@ def run_node(
             for out in node.on_idle(now, sync_timeout, 10 * period):
                 _send(bus, out)
         if msg is None:
-            if idle_timeout is not None and now - last > idle_timeout:
+            last = node.last_activity
+            if idle_timeout is not None and last is not None and now - last > idle_timeout:
                 return
             continue
-        last = now
         for out in node.on_message(msg):
             _send(bus, out)
 

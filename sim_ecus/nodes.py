@@ -12,6 +12,7 @@ end of its scenario holds the last sample. The runtime (:mod:`gateway.runtime`) 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -84,6 +85,7 @@ class EcuNode:
         self.cycle: int | None = None
         self.saturated = 0
         self.bad_commands = 0
+        self.last_activity: float | None = None  # monotonic time of the last command
 
     def _unwrap(self, counter: int) -> int:
         if self.cycle is None:
@@ -102,6 +104,7 @@ class EcuNode:
         return self.on_command(frame)
 
     def on_command(self, frame: CommandFrame) -> list[can.Message]:
+        self.last_activity = time.monotonic()
         cycle = self._unwrap(frame.cycle)
         if self.cycle is not None and cycle <= self.cycle:
             return []  # a repeated command: the actuator has already stepped on it

@@ -1,9 +1,10 @@
 """The HIL loop as separate OS processes on a real SocketCAN ``vcan0``, watched by candump.
 
 Run with ``bash scripts/vcan-tests``: natively where ``vcan0`` can be created, otherwise inside
-a VM (virtme-ng + qemu) whose kernel has ``vcan.ko``. The frame rate is 100 Hz
-(``gateway/presets/paper_100hz.yaml``): code runs about 12x slower in the software-emulated
-VM. An independent peer, can-utils' ``candump -L``, logs the bus; the test decodes that log
+a VM (virtme-ng + qemu) whose kernel has ``vcan.ko``. The frame rate is 25 Hz
+(``gateway/presets/paper_25hz.yaml``): code runs about 40x slower in the software-emulated
+VM (4 ms per gateway cycle, measured). An independent peer, can-utils' ``candump -L``,
+logs the bus; the test decodes that log
 with cantools and the DBC, never with the project's codec.
 """
 
@@ -30,8 +31,8 @@ from gateway.config import preset_path
 pytestmark = pytest.mark.vcan
 
 CHANNEL = "vcan0"
-CONFIG = preset_path("paper_100hz.yaml")
-PERIOD = 0.01
+CONFIG = preset_path("paper_25hz.yaml")
+PERIOD = 0.04
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
 HOW = (
     "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
@@ -66,9 +67,10 @@ def vcan() -> str:
 
 @pytest.fixture(scope="module")
 def artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """Design and thresholds for the 100 Hz configuration.
+    """Design and thresholds for the 25 Hz configuration.
 
-    ``scripts/vcan-tests`` makes them on the host before it boots the VM (``HIL_FDI_VCAN_ARTIFACTS``):
+    ``scripts/vcan-tests`` makes them on the host before it boots the VM
+    (``HIL_FDI_VCAN_ARTIFACTS``):
     the VM would take minutes for the same numbers. Otherwise they are made here.
     """
     given = os.environ.get("HIL_FDI_VCAN_ARTIFACTS")
@@ -77,8 +79,24 @@ def artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     out = tmp_path_factory.mktemp("artifacts")
     design, thresholds = out / "design.json", out / "thresholds.json"
     assert main(["design", "--config", str(CONFIG), "--out", str(design)]) == 0
-    assert main(["calibrate", "--config", str(CONFIG), "--design", str(design),
-                 "--runs", "20", "--duration", "60", "--out", str(thresholds)]) == 0
+    assert (
+        main(
+            [
+                "calibrate",
+                "--config",
+                str(CONFIG),
+                "--design",
+                str(design),
+                "--runs",
+                "20",
+                "--duration",
+                "60",
+                "--out",
+                str(thresholds),
+            ]
+        )
+        == 0
+    )
     return design, thresholds
 
 
@@ -91,6 +109,7 @@ class Rig:
         self.design = design
         self.thresholds = thresholds
         self.procs: dict[str, subprocess.Popen[str]] = {}
+        self.listening: set[str] = set()
         self.candump: subprocess.Popen[bytes] | None = None
         self.log = workdir / "candump.log"
 
@@ -98,48 +117,106 @@ class Rig:
         return ["--interface", "socketcan", "--channel", CHANNEL]
 
     def start(self, name: str, argv: list[str]) -> None:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "gateway", *argv], stderr=subprocess.PIPE, text=True,
+        self.procs[name] = subprocess.Popen(
+            [sys.executable, "-m", "gateway", *argv],
+            stderr=subprocess.PIPE,
+            text=True,
             stdout=(self.workdir / f"{name}.out").open("w"),
         )
-        self.procs[name] = proc
-        assert proc.stderr is not None
-        deadline = time.monotonic() + 180  # imports are slow in an emulated VM
-        while time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            if not line:
-                raise AssertionError(f"{name} exited before listening (code {proc.wait()})")
-            if "listening on" in line:
-                return
-        raise AssertionError(f"{name} did not start within 180 s")
+
+    def wait_listening(self, timeout: float = 300) -> None:
+        """Until every started node says it listens (imports take ~20 s in the VM)."""
+        deadline = time.monotonic() + timeout
+        for name, proc in self.procs.items():
+            if name in self.listening:
+                continue
+            assert proc.stderr is not None
+            while True:
+                assert time.monotonic() < deadline, f"{name} did not start within {timeout} s"
+                line = proc.stderr.readline()
+                if not line:
+                    raise AssertionError(f"{name} exited before listening (code {proc.wait()})")
+                if "listening on" in line:
+                    self.listening.add(name)
+                    break
+
+    def wait_exit(self, timeout: float = 300) -> dict[str, int]:
+        """Nodes leave by themselves 5 s after the last frame (after draining their queue)."""
+        codes = {}
+        for name in list(self.procs):
+            proc = self.procs.pop(name)
+            codes[name] = proc.wait(timeout=timeout)
+            if proc.stderr is not None:
+                (self.workdir / f"{name}.err").write_text(proc.stderr.read())
+        return codes
 
     def gateway(self, agent: int) -> None:
-        self.start(f"gateway_{agent}", [
-            "gateway", "--agent", str(agent), "--config", str(CONFIG), *self._bus(),
-            "--design", str(self.design), "--thresholds", str(self.thresholds),
-            "--warmup-cycles", "50", "--record", str(self.workdir), "--recording-id", "vcan",
-        ])
+        self.start(
+            f"gateway_{agent}",
+            [
+                "gateway",
+                "--agent",
+                str(agent),
+                "--config",
+                str(CONFIG),
+                *self._bus(),
+                "--design",
+                str(self.design),
+                "--thresholds",
+                str(self.thresholds),
+                "--warmup-cycles",
+                "25",
+                "--record",
+                str(self.workdir),
+                "--recording-id",
+                "vcan",
+                "--idle-timeout",
+                "5",
+            ],
+        )
 
     def ecu(self, agent: int, *, resume: bool = False) -> None:
-        self.start(f"ecu_{agent}", [
-            "ecu", "--agent", str(agent), "--config", str(CONFIG), *self._bus(),
-            "--scenario", str(self.scenario), *(["--resume"] if resume else []),
-        ])
+        self.start(
+            f"ecu_{agent}",
+            [
+                "ecu",
+                "--agent",
+                str(agent),
+                "--config",
+                str(CONFIG),
+                *self._bus(),
+                "--scenario",
+                str(self.scenario),
+                *(["--resume"] if resume else []),
+                "--idle-timeout",
+                "5",
+            ],
+        )
 
     def start_candump(self) -> None:
-        self.candump = subprocess.Popen(["candump", "-L", CHANNEL],
-                                        stdout=self.log.open("wb"))
+        self.candump = subprocess.Popen(["candump", "-L", CHANNEL], stdout=self.log.open("wb"))
         time.sleep(0.5)
 
     def fcc(self) -> subprocess.Popen[bytes]:
         return subprocess.Popen(
-            [sys.executable, "-m", "gateway", "fcc", "--config", str(CONFIG), *self._bus(),
-             "--scenario", str(self.scenario)],
-            stdout=(self.workdir / "fcc.out").open("w"), stderr=subprocess.STDOUT,
+            [
+                sys.executable,
+                "-m",
+                "gateway",
+                "fcc",
+                "--config",
+                str(CONFIG),
+                *self._bus(),
+                "--scenario",
+                str(self.scenario),
+            ],
+            stdout=(self.workdir / "fcc.out").open("w"),
+            stderr=subprocess.STDOUT,
         )
 
     def stop(self, name: str, sig: int = signal.SIGTERM) -> int:
         proc = self.procs.pop(name)
+        self.listening.discard(name)
         proc.send_signal(sig)
         code = proc.wait(timeout=60)
         if proc.stderr is not None:
@@ -147,7 +224,7 @@ class Rig:
         return code
 
     def close(self) -> dict[str, int]:
-        codes = {name: self.stop(name) for name in list(self.procs)}
+        codes = self.wait_exit()
         if self.candump is not None:
             self.candump.send_signal(signal.SIGINT)
             self.candump.wait(timeout=30)
@@ -178,14 +255,16 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
     return frames
 
 
-def status_history(frames: list[tuple[float, int, bytes]], gateway: int, agent: int
-                   ) -> list[tuple[int, float, str]]:
+def status_history(
+    frames: list[tuple[float, int, bytes]], gateway: int, agent: int
+) -> list[tuple[int, float, str]]:
     """(cycle, time, state) of gateway's verdicts about agent, decoded with cantools."""
     db = cantools.database.load_file(str(default_dbc_path()), strict=True)
     message = db.get_message_by_name(f"GW_Status_{gateway}")
     return [
         (int(sig["Cycle"]), t, STATE[int(sig[f"State_A{agent}"])])
-        for t, fid, data in frames if fid == message.frame_id
+        for t, fid, data in frames
+        if fid == message.frame_id
         for sig in [message.decode(data, decode_choices=False)]
     ]
 
@@ -202,65 +281,77 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
         rig.gateway(i)
     for j in (1, 2, 3):
         rig.ecu(j)
+    rig.wait_listening()
     fcc = rig.fcc()
     assert fcc.wait(timeout=300) == 0
-    time.sleep(1.0)
     codes = rig.close()
-    assert all(code == 0 for code in codes.values()), codes  # clean SIGTERM shutdown
+    assert all(code == 0 for code in codes.values()), codes  # clean exits, recordings flushed
     frames = read_candump(rig.log)
     print(f"candump -L {CHANNEL}: {len(frames)} frames logged")
-    onsets = {1: 500, 2: 800, 3: 1100}
+    onsets = {1: 125, 2: 200, 3: 275}  # 5, 8, 11 s at 25 Hz
     for gateway in (1, 2, 3):
         for agent, onset in onsets.items():
             h = status_history(frames, gateway, agent)
             assert h, f"no GW_Status_{gateway} frames on {CHANNEL}"
             first = next((c for c, _, s in h if s == "FAULT"), None)
-            print(f"GW_Status_{gateway}: agent {agent} fault at cycle {onset},"
-                  f" FAULT reported at cycle {first}")
-            assert first is not None and onset <= first <= onset + 10  # within 100 ms
+            print(
+                f"GW_Status_{gateway}: agent {agent} fault at cycle {onset},"
+                f" FAULT reported at cycle {first}"
+            )
+            states = sorted({s for _, _, s in h})
+            assert first is not None, f"gateway {gateway} never reported agent {agent}: {states}"
+            assert onset <= first <= onset + 5  # within 5 frames (200 ms at 25 Hz)
             assert all(s != "FAULT" for c, _, s in h if c < onset)  # isolated, no false alarm
-            assert all(s not in ("COMM_LOST", "DATA_INVALID") for c, _, s in h if c > 60)
-    # Cycle times on the bus: a SYNC every 10 ms, a status frame at least every 10 cycles.
+            bad = [(c, s) for c, _, s in h if c > 30 and s in ("COMM_LOST", "DATA_INVALID")]
+            assert not bad, f"gateway {gateway} lost agent {agent} frames: {bad[:5]}"
+    # Cycle times on the bus: a SYNC every 40 ms, a status frame at least every 10 cycles.
     sync = [t for t, fid, _ in frames if fid == 0x100]
     gaps = sorted(b - a for a, b in itertools.pairwise(sync))
     median = gaps[len(gaps) // 2]
     print(f"FCC_Command: {len(sync)} frames, median period {median * 1e3:.2f} ms")
-    assert len(sync) == 1400
+    assert len(sync) == 350
     assert abs(median - PERIOD) < 0.1 * PERIOD
     for gateway in (1, 2, 3):
         cycles = [c for c, _, _ in status_history(frames, gateway, 1)]
         assert max(b - a for a, b in itertools.pairwise(cycles)) <= 10
     assert sorted(p.name for p in rig.workdir.glob("gateway_*.rrd")) == [
-        "gateway_1.rrd", "gateway_2.rrd", "gateway_3.rrd"]
+        "gateway_1.rrd",
+        "gateway_2.rrd",
+        "gateway_3.rrd",
+    ]
 
 
 def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig) -> None:
-    rig.scenario.write_text("name: vcan-kill\nduration: 16.0\nseed: 22\n")
+    rig.scenario.write_text("name: vcan-kill\nduration: 45.0\nseed: 22\n")
     rig.start_candump()
     for i in (1, 2, 3):
         rig.gateway(i)
     for j in (1, 2, 3):
         rig.ecu(j)
+    rig.wait_listening()
     fcc = rig.fcc()
-    time.sleep(5.0)
+    time.sleep(8.0)
     rig.stop("ecu_2", signal.SIGKILL)  # the ECU dies mid-run
     killed = time.time()
-    time.sleep(2.0)
+    time.sleep(1.0)
     rig.ecu(2, resume=True)  # and is restarted; the actuator kept moving meanwhile
+    rig.wait_listening()
     restarted = time.time()
     assert fcc.wait(timeout=300) == 0
-    time.sleep(1.0)
-    rig.close()
+    codes = rig.close()
+    assert all(code == 0 for code in codes.values()), codes
     frames = read_candump(rig.log)
     for gateway in (1, 2, 3):
         h = status_history(frames, gateway, 2)
         lost = [(c, t) for c, t, s in h if s == "COMM_LOST"]
         assert lost, f"gateway {gateway} never reported agent 2 COMM_LOST"
         first_lost_t = lost[0][1]
-        print(f"GW_Status_{gateway}: agent 2 killed at {killed:.2f}, COMM_LOST at"
-              f" {first_lost_t:.2f} (cycle {lost[0][0]}); restarted at {restarted:.2f}")
-        # Within the 2-cycle deadline plus one status period of the 100 Hz loop.
-        assert first_lost_t - killed < 0.5
+        print(
+            f"GW_Status_{gateway}: agent 2 killed at {killed:.2f}, COMM_LOST at"
+            f" {first_lost_t:.2f} (cycle {lost[0][0]}); restarted at {restarted:.2f}"
+        )
+        # Within the 2-cycle deadline (80 ms at 25 Hz) plus scheduling in the emulated VM.
+        assert first_lost_t - killed < 1.0
         assert all(s != "FAULT" for _, _, s in h), "a lost ECU must never be reported FAULT"
         after = [s for c, t, s in h if t > lost[-1][1]]
         assert after and after[-1] == "OK", f"gateway {gateway} did not recover: {after[-5:]}"
