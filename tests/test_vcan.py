@@ -289,6 +289,8 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     frames = read_candump(rig.log)
     print(f"candump -L {CHANNEL}: {len(frames)} frames logged")
     onsets = {1: 125, 2: 200, 3: 275}  # 5, 8, 11 s at 25 Hz
+    # After the last SYNC the gateways' watchdog rightly reports the FCC lost: not this test.
+    end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
     for gateway in (1, 2, 3):
         for agent, onset in onsets.items():
             h = status_history(frames, gateway, agent)
@@ -302,7 +304,11 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
             assert first is not None, f"gateway {gateway} never reported agent {agent}: {states}"
             assert onset <= first <= onset + 5  # within 5 frames (200 ms at 25 Hz)
             assert all(s != "FAULT" for c, _, s in h if c < onset)  # isolated, no false alarm
-            bad = [(c, s) for c, _, s in h if c > 30 and s in ("COMM_LOST", "DATA_INVALID")]
+            bad = [
+                (c, s)
+                for c, t, s in h
+                if 30 < c and t <= end and s in ("COMM_LOST", "DATA_INVALID")
+            ]
             assert not bad, f"gateway {gateway} lost agent {agent} frames: {bad[:5]}"
     # Cycle times on the bus: a SYNC every 40 ms, a status frame at least every 10 cycles.
     sync = [t for t, fid, _ in frames if fid == 0x100]
@@ -343,7 +349,7 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
     frames = read_candump(rig.log)
     for gateway in (1, 2, 3):
         h = status_history(frames, gateway, 2)
-        lost = [(c, t) for c, t, s in h if s == "COMM_LOST"]
+        lost = [(c, t) for c, t, s in h if s == "COMM_LOST" and t > killed]
         assert lost, f"gateway {gateway} never reported agent 2 COMM_LOST"
         first_lost_t = lost[0][1]
         print(
@@ -353,7 +359,11 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
         # Within the 2-cycle deadline (80 ms at 25 Hz) plus scheduling in the emulated VM.
         assert first_lost_t - killed < 1.0
         assert all(s != "FAULT" for _, _, s in h), "a lost ECU must never be reported FAULT"
-        after = [s for c, t, s in h if t > lost[-1][1]]
+        end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
+        during = [(c, t, s) for c, t, s in h if t <= end]
+        last_lost = max(t for c, t, s in during if s == "COMM_LOST")
+        after = [s for c, t, s in during if t > last_lost]
+        print(f"GW_Status_{gateway}: agent 2 back: {after[:1]} ... {after[-1:]}")
         assert after and after[-1] == "OK", f"gateway {gateway} did not recover: {after[-5:]}"
         for other in (1, 3):
             assert all(s != "FAULT" for _, _, s in status_history(frames, gateway, other))
