@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
 from gateway.errors import ConfigError, SynthesisError
+from gateway.lti import balancing_scale
 
 __all__ = ["HinfNorm", "frequency_response", "hinf_norm", "spectral_abscissa", "spectral_radius"]
 
@@ -307,13 +308,7 @@ def _balanced(
     ``s`` balances ``[[A, |B| 1], [1ᵀ |C|, 0]]`` and is divided by the factor of the extra
     row/column, so the inputs and outputs count in the balance but are not scaled themselves.
     """
-    n = a.shape[0]
-    square = np.zeros((n + 1, n + 1))
-    square[:n, :n] = a
-    square[:n, n] = np.abs(b).sum(axis=1)
-    square[n, :n] = np.abs(c).sum(axis=0)
-    _, (scale, _) = sla.matrix_balance(square, permute=False, separate=True)
-    s = np.asarray(scale[:n] / scale[n], dtype=np.float64)
+    s = balancing_scale(a, b, c)
     return _Plant(
         A=a * (1.0 / s)[:, None] * s[None, :],
         B=b / s[:, None],

@@ -1,8 +1,8 @@
 """The HIL loop as separate OS processes on a real SocketCAN ``vcan0``, watched by candump.
 
 Run with ``bash scripts/vcan-tests``: natively where ``vcan0`` can be created, otherwise inside
-a VM (virtme-ng + qemu) whose kernel has ``vcan.ko``. The frame rate is 25 Hz
-(``gateway/presets/paper_25hz.yaml``): code runs about 40x slower in the software-emulated
+a VM (virtme-ng + qemu) whose kernel has ``vcan.ko``. The frame rate is 12.5 Hz
+(``gateway/presets/paper_vm.yaml``): code runs about 40x slower in the software-emulated
 VM (4 ms per gateway cycle, measured). An independent peer, can-utils' ``candump -L``,
 logs the bus; the test decodes that log
 with cantools and the DBC, never with the project's codec.
@@ -31,8 +31,8 @@ from gateway.config import preset_path
 pytestmark = pytest.mark.vcan
 
 CHANNEL = "vcan0"
-CONFIG = preset_path("paper_25hz.yaml")
-PERIOD = 0.04
+CONFIG = preset_path("paper_vm.yaml")
+PERIOD = 0.08
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
 HOW = (
     "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
@@ -67,7 +67,7 @@ def vcan() -> str:
 
 @pytest.fixture(scope="module")
 def artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """Design and thresholds for the 25 Hz configuration.
+    """Design and thresholds for the VM configuration (12.5 Hz).
 
     ``scripts/vcan-tests`` makes them on the host before it boots the VM
     (``HIL_FDI_VCAN_ARTIFACTS``):
@@ -272,9 +272,9 @@ def status_history(
 def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     rig.scenario.write_text(
         "name: vcan\nduration: 14.0\nseed: 21\nfaults:\n"
-        "  - {agent: 1, kind: step, onset: 5.0, size: 0.3}\n"
+        "  - {agent: 1, kind: step, onset: 4.8, size: 0.3}\n"
         "  - {agent: 2, kind: step, onset: 8.0, size: -0.3}\n"
-        "  - {agent: 3, kind: step, onset: 11.0, size: 0.3}\n"
+        "  - {agent: 3, kind: step, onset: 11.2, size: 0.3}\n"
     )
     rig.start_candump()
     for i in (1, 2, 3):
@@ -288,7 +288,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     assert all(code == 0 for code in codes.values()), codes  # clean exits, recordings flushed
     frames = read_candump(rig.log)
     print(f"candump -L {CHANNEL}: {len(frames)} frames logged")
-    onsets = {1: 125, 2: 200, 3: 275}  # 5, 8, 11 s at 25 Hz
+    onsets = {1: 60, 2: 100, 3: 140}  # 4.8, 8.0, 11.2 s at 12.5 Hz
     # After the last SYNC the gateways' watchdog rightly reports the FCC lost: not this test.
     end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
     for gateway in (1, 2, 3):
@@ -302,7 +302,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
             )
             states = sorted({s for _, _, s in h})
             assert first is not None, f"gateway {gateway} never reported agent {agent}: {states}"
-            assert onset <= first <= onset + 5  # within 5 frames (200 ms at 25 Hz)
+            assert onset <= first <= onset + 5  # within 5 frames (persistence is 3 of 5)
             assert all(s != "FAULT" for c, _, s in h if c < onset)  # isolated, no false alarm
             bad = [
                 (c, s)
@@ -315,7 +315,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     gaps = sorted(b - a for a, b in itertools.pairwise(sync))
     median = gaps[len(gaps) // 2]
     print(f"FCC_Command: {len(sync)} frames, median period {median * 1e3:.2f} ms")
-    assert len(sync) == 350
+    assert len(sync) == 175
     assert abs(median - PERIOD) < 0.1 * PERIOD
     for gateway in (1, 2, 3):
         cycles = [c for c, _, _ in status_history(frames, gateway, 1)]
@@ -356,8 +356,8 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
             f"GW_Status_{gateway}: agent 2 killed at {killed:.2f}, COMM_LOST at"
             f" {first_lost_t:.2f} (cycle {lost[0][0]}); restarted at {restarted:.2f}"
         )
-        # Within the 2-cycle deadline (80 ms at 25 Hz) plus scheduling in the emulated VM.
-        assert first_lost_t - killed < 1.0
+        # Within the 4-cycle deadline (320 ms) plus scheduling in the emulated VM.
+        assert first_lost_t - killed < 1.5
         assert all(s != "FAULT" for _, _, s in h), "a lost ECU must never be reported FAULT"
         end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
         during = [(c, t, s) for c, t, s in h if t <= end]
