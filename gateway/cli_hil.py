@@ -22,11 +22,10 @@ import numpy as np
 from gateway.bus.codec import CommandFrame, FrameCodec, PositionFrame, bus_load
 from gateway.config import load_scenario, load_system, preset_path
 from gateway.errors import ConfigError
-from gateway.hil import build_and_run, bus_outcomes
+from gateway.hil import build_and_run, bus_outcomes, scenario_signals
 from gateway.monitor import GatewayMonitor, MonitorConfig
 from gateway.progress import ProgressLine
 from gateway.runtime import GatewayNode, Shutdown, StatusObserver, run_fcc, run_node
-from gateway.scenario import generate
 from gateway.system import SystemConfig
 from sim_ecus.nodes import EcuNode, FccNode
 
@@ -58,14 +57,7 @@ def open_bus(args: argparse.Namespace) -> can.BusABC:
 
 def _signals(system: SystemConfig, scenario_path: Path | None) -> tuple[Any, Any]:
     scenario = load_scenario(scenario_path or preset_path(DEMO_SCENARIO))
-    signals = generate(
-        scenario,
-        system.agent_ids,
-        system.frame_period,
-        {j: m.disturbance_bound for j, m in system.models.items()},
-        [scenario.seed],
-    )
-    return scenario, signals
+    return scenario, scenario_signals(system, scenario)
 
 
 # --- fcc / ecu / gateway processes -------------------------------------------------------------

@@ -37,6 +37,17 @@ class HilRun:
     recordings: list[Path] = field(default_factory=list)
 
 
+def scenario_signals(system: SystemConfig, scenario: Scenario) -> Signals:
+    """The one run of ``scenario`` (its own seed) that the rig's nodes play."""
+    return generate(
+        scenario,
+        system.agent_ids,
+        system.frame_period,
+        {j: m.disturbance_bound for j, m in system.models.items()},
+        [scenario.seed],
+    )
+
+
 def build_and_run(
     system: SystemConfig,
     designs: Mapping[int, FilterDesign],
@@ -54,13 +65,7 @@ def build_and_run(
 ) -> HilRun:
     """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus."""
     codec = codec or FrameCodec(agents=system.agent_ids)
-    signals = generate(
-        scenario,
-        system.agent_ids,
-        system.frame_period,
-        {j: m.disturbance_bound for j, m in system.models.items()},
-        [scenario.seed],
-    )
+    signals = scenario_signals(system, scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     ecus = {
         j: EcuNode(

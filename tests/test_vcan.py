@@ -197,6 +197,16 @@ class Rig:
         self.candump = subprocess.Popen(["candump", "-L", CHANNEL], stdout=self.log.open("wb"))
         time.sleep(0.5)
 
+    def start_loop(self) -> subprocess.Popen[bytes]:
+        """candump, three gateways and three ECUs listening, then the FCC (the SYNC)."""
+        self.start_candump()
+        for i in (1, 2, 3):
+            self.gateway(i)
+        for j in (1, 2, 3):
+            self.ecu(j)
+        self.wait_listening()
+        return self.fcc()
+
     def fcc(self) -> subprocess.Popen[bytes]:
         return subprocess.Popen(
             [
@@ -276,13 +286,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
         "  - {agent: 2, kind: step, onset: 8.0, size: -0.3}\n"
         "  - {agent: 3, kind: step, onset: 11.2, size: 0.3}\n"
     )
-    rig.start_candump()
-    for i in (1, 2, 3):
-        rig.gateway(i)
-    for j in (1, 2, 3):
-        rig.ecu(j)
-    rig.wait_listening()
-    fcc = rig.fcc()
+    fcc = rig.start_loop()
     assert fcc.wait(timeout=300) == 0
     codes = rig.close()
     assert all(code == 0 for code in codes.values()), codes  # clean exits, recordings flushed
@@ -329,13 +333,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
 
 def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig) -> None:
     rig.scenario.write_text("name: vcan-kill\nduration: 45.0\nseed: 22\n")
-    rig.start_candump()
-    for i in (1, 2, 3):
-        rig.gateway(i)
-    for j in (1, 2, 3):
-        rig.ecu(j)
-    rig.wait_listening()
-    fcc = rig.fcc()
+    fcc = rig.start_loop()
     time.sleep(8.0)
     rig.stop("ecu_2", signal.SIGKILL)  # the ECU dies mid-run
     killed = time.time()
