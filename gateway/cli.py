@@ -315,28 +315,57 @@ def parse_persistence(text: str) -> Persistence:
     return Persistence(k, n)
 
 
-def cmd_calibrate(args: argparse.Namespace) -> int:
-    system = load_system(args.config)
-    scenario = load_scenario(args.scenario)
-    designs = ensure_design(system, args.design)
-    seeds = list(range(args.seed_base, args.seed_base + args.runs))
-    started = time.perf_counter()
+def calibrate_to(
+    path: Path,
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    scenario: Scenario,
+    *,
+    runs: int = 20,
+    duration: float = 60.0,
+    seed_base: int = CALIBRATION_SEED_BASE,
+    warmup: float = 1.0,
+    margin: float = 0.25,
+    persistence: str = "3/5",
+) -> Thresholds:
+    """Fault-free Monte Carlo runs, thresholds (41), written to ``path`` (``hil-fdi calibrate``)."""
+    seeds = list(range(seed_base, seed_base + runs))
     result = run_simulation(
         system,
         designs,
-        calibration_scenario(scenario, args.duration),
+        calibration_scenario(scenario, duration),
         seeds,
-        f"calibrate ({args.runs} runs x {args.duration:g} s)",
+        f"calibrate ({runs} runs x {duration:g} s)",
     )
     thresholds = calibrate(
         result,
         designs,
-        warmup=args.warmup,
-        margin=args.margin,
-        persistence=parse_persistence(args.persistence),
+        warmup=warmup,
+        margin=margin,
+        persistence=parse_persistence(persistence),
         model_hash=system.model_hash,
     )
-    save_thresholds(args.out, thresholds)
+    save_thresholds(path, thresholds)
+    return thresholds
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    system = load_system(args.config)
+    scenario = load_scenario(args.scenario)
+    designs = ensure_design(system, args.design)
+    started = time.perf_counter()
+    thresholds = calibrate_to(
+        args.out,
+        system,
+        designs,
+        scenario,
+        runs=args.runs,
+        duration=args.duration,
+        seed_base=args.seed_base,
+        warmup=args.warmup,
+        margin=args.margin,
+        persistence=args.persistence,
+    )
     elapsed = time.perf_counter() - started
     rows = [
         [i, j, g.observed_inf[q], g.observed_sup[q], g.lower[q], g.upper[q]]
@@ -346,7 +375,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     print(table(["gateway", "agent", "inf r", "sup r", "lower", "upper"], rows))
     simulated = args.runs * args.duration
     print(
-        f"\n{args.runs} fault-free runs of {args.duration:g} s (seeds {seeds[0]}..{seeds[-1]}),"
+        f"\n{args.runs} fault-free runs of {args.duration:g} s"
+        f" (seeds {thresholds.seeds[0]}..{thresholds.seeds[-1]}),"
         f" warm-up {args.warmup:g} s, margin {args.margin:.0%} of the half-band,"
         f" persistence {thresholds.persistence.k} of {thresholds.persistence.n} cycles."
         f"\n{simulated:g} s simulated in {elapsed:.1f} s ({simulated / elapsed:.0f}x real time)."
@@ -360,36 +390,7 @@ def ensure_thresholds(
 ) -> Thresholds:
     if not path.exists():
         print(f"no thresholds at {path}: calibrating now (hil-fdi calibrate)", file=sys.stderr)
-        ns = argparse.Namespace(
-            config=None,
-            scenario=None,
-            design=DEFAULT_DESIGN,
-            runs=20,
-            duration=60.0,
-            seed_base=CALIBRATION_SEED_BASE,
-            warmup=1.0,
-            margin=0.25,
-            persistence="3/5",
-            out=path,
-        )
-        result = run_simulation(
-            system,
-            designs,
-            calibration_scenario(scenario, ns.duration),
-            list(range(ns.seed_base, ns.seed_base + ns.runs)),
-            "calibrate (20 runs x 60 s)",
-        )
-        save_thresholds(
-            path,
-            calibrate(
-                result,
-                designs,
-                warmup=ns.warmup,
-                margin=ns.margin,
-                persistence=parse_persistence(ns.persistence),
-                model_hash=system.model_hash,
-            ),
-        )
+        calibrate_to(path, system, designs, scenario)
     return load_thresholds(path, system, designs)
 
 
