@@ -18,7 +18,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cantools
@@ -33,6 +33,9 @@ pytestmark = pytest.mark.vcan
 CHANNEL = "vcan0"
 CONFIG = preset_path("paper_vm.yaml")
 PERIOD = 0.08
+# 640 ms: in the VM, ECU answers reached the bus up to 208 ms after their SYNC when the host was
+# otherwise idle (up to 670 ms with the host's two cores busy with other work).
+DEADLINE_CYCLES = 8
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
 HOW = (
     "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
@@ -164,6 +167,8 @@ class Rig:
                 str(self.design),
                 "--thresholds",
                 str(self.thresholds),
+                "--deadline-cycles",
+                str(DEADLINE_CYCLES),
                 "--warmup-cycles",
                 "25",
                 "--record",
@@ -194,8 +199,25 @@ class Rig:
         )
 
     def start_candump(self) -> None:
-        self.candump = subprocess.Popen(["candump", "-L", CHANNEL], stdout=self.log.open("wb"))
+        # Line-buffered, so the test can follow the bus while the run goes on.
+        self.candump = subprocess.Popen(
+            ["stdbuf", "-oL", "candump", "-L", CHANNEL], stdout=self.log.open("wb")
+        )
         time.sleep(0.5)
+
+    def wait_bus(
+        self, until: Callable[[list[tuple[float, int, bytes]]], bool], what: str, timeout: float
+    ) -> list[tuple[float, int, bytes]]:
+        """Follow the candump log until ``until(frames)`` holds (the bus is the clock here:
+        in the emulated VM a node process takes a minute to start, so wall-clock sleeps lie).
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            frames = read_candump(self.log, complete_lines_only=True)
+            if until(frames):
+                return frames
+            assert time.monotonic() < deadline, f"{what}: not seen on {CHANNEL} in {timeout} s"
+            time.sleep(0.2)
 
     def start_loop(self) -> subprocess.Popen[bytes]:
         """candump, three gateways and three ECUs listening, then the FCC (the SYNC)."""
@@ -255,11 +277,18 @@ def rig(vcan: str, artifacts: tuple[Path, Path], tmp_path: Path) -> Iterator[Rig
         r.candump.wait()
 
 
-def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
-    """``(timestamp, id, data)`` from a ``candump -L`` log: ``(t) vcan0 123#0011...``."""
+def read_candump(path: Path, complete_lines_only: bool = False) -> list[tuple[float, int, bytes]]:
+    """``(timestamp, id, data)`` from a ``candump -L`` log: ``(t) vcan0 123#0011...``.
+
+    ``complete_lines_only`` ignores a last line still being written.
+    """
     frames = []
-    for line in path.read_text().splitlines():
-        stamp, _, frame = line.split()
+    text = path.read_text()
+    lines = text.splitlines()
+    if complete_lines_only and lines and not text.endswith("\n"):
+        lines.pop()
+    for line in lines:
+        stamp, _, frame = line.split()[:3]  # python-can adds " R"/" T"
         can_id, _, data = frame.partition("#")
         frames.append((float(stamp.strip("()")), int(can_id, 16), bytes.fromhex(data)))
     return frames
@@ -331,37 +360,71 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     ]
 
 
+def sync_cycles(frames: list[tuple[float, int, bytes]]) -> list[int]:
+    """Cycle counters of the FCC_Command frames, decoded with cantools."""
+    db = cantools.database.load_file(str(default_dbc_path()), strict=True)
+    message = db.get_message_by_name("FCC_Command")
+    return [
+        int(message.decode(data, decode_choices=False)["Cycle"])
+        for _, fid, data in frames
+        if fid == message.frame_id
+    ]
+
+
 def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig) -> None:
-    rig.scenario.write_text("name: vcan-kill\nduration: 45.0\nseed: 22\n")
+    # 240 s is a ceiling: the test stops the FCC (SIGTERM) once every gateway has reported the
+    # restarted ECU OK again. A restarted node takes about a minute to start in the VM.
+    rig.scenario.write_text("name: vcan-kill\nduration: 240.0\nseed: 22\n")
     fcc = rig.start_loop()
-    time.sleep(8.0)
+    kill_cycle = 100  # 8 s into the loop
+    rig.wait_bus(lambda f: max(sync_cycles(f), default=-1) >= kill_cycle, "cycle 100", 300)
     rig.stop("ecu_2", signal.SIGKILL)  # the ECU dies mid-run
     killed = time.time()
-    time.sleep(1.0)
     rig.ecu(2, resume=True)  # and is restarted; the actuator kept moving meanwhile
     rig.wait_listening()
     restarted = time.time()
-    assert fcc.wait(timeout=300) == 0
+    print(f"ecu_2 killed at {killed:.2f}, restarted one listening at {restarted:.2f}")
+
+    def recovered(frames: list[tuple[float, int, bytes]]) -> bool:
+        return all(
+            any(t > restarted and s == "OK" for _, t, s in status_history(frames, g, 2))
+            for g in (1, 2, 3)
+        )
+
+    rig.wait_bus(recovered, "agent 2 OK again on every gateway", 120)
+    time.sleep(2.0)  # a few more cycles of OK
+    fcc.send_signal(signal.SIGTERM)  # the FCC stops cleanly on SIGTERM
+    assert fcc.wait(timeout=60) == 0
     codes = rig.close()
     assert all(code == 0 for code in codes.values()), codes
     frames = read_candump(rig.log)
+    end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
     for gateway in (1, 2, 3):
         h = status_history(frames, gateway, 2)
+        before = [s for c, t, s in h if 30 < c and t < killed]
+        assert before and set(before) == {"OK"}, f"gateway {gateway} before the kill: {before}"
         lost = [(c, t) for c, t, s in h if s == "COMM_LOST" and t > killed]
         assert lost, f"gateway {gateway} never reported agent 2 COMM_LOST"
         first_lost_t = lost[0][1]
         print(
-            f"GW_Status_{gateway}: agent 2 killed at {killed:.2f}, COMM_LOST at"
-            f" {first_lost_t:.2f} (cycle {lost[0][0]}); restarted at {restarted:.2f}"
+            f"GW_Status_{gateway}: agent 2 COMM_LOST at {first_lost_t:.2f}"
+            f" ({first_lost_t - killed:.2f} s after the kill, cycle {lost[0][0]})"
         )
-        # Within the 4-cycle deadline (320 ms) plus scheduling in the emulated VM.
-        assert first_lost_t - killed < 1.5
+        # Within the 8-cycle deadline (640 ms) plus scheduling in the emulated VM.
+        assert first_lost_t - killed < 2.0
         assert all(s != "FAULT" for _, _, s in h), "a lost ECU must never be reported FAULT"
-        end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
         during = [(c, t, s) for c, t, s in h if t <= end]
         last_lost = max(t for c, t, s in during if s == "COMM_LOST")
-        after = [s for c, t, s in during if t > last_lost]
+        after = [(c, s) for c, t, s in during if t > last_lost]
         print(f"GW_Status_{gateway}: agent 2 back: {after[:1]} ... {after[-1:]}")
-        assert after and after[-1] == "OK", f"gateway {gateway} did not recover: {after[-5:]}"
+        assert after and after[-1][1] == "OK", f"gateway {gateway} did not recover: {after[-5:]}"
         for other in (1, 3):
-            assert all(s != "FAULT" for _, _, s in status_history(frames, gateway, other))
+            others = status_history(frames, gateway, other)
+            assert all(s != "FAULT" for _, _, s in others)
+            # The other agents are never lost (the killed ECU is not needed for them), except
+            # on gateway 2, whose own position z_2j = y_2 - y_j needs.
+            if gateway != 2:
+                gone = [(c, s) for c, t, s in others if 30 < c and t <= end and s != "OK"]
+                assert not gone, f"gateway {gateway}, agent {other}: {gone[:5]}"
+            final = [s for _, t, s in others if t <= end][-1]
+            assert final == "OK", f"gateway {gateway}, agent {other} ends {final}"
