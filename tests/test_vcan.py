@@ -10,6 +10,7 @@ with cantools and the DBC, never with the project's codec.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import shutil
@@ -33,9 +34,10 @@ pytestmark = pytest.mark.vcan
 CHANNEL = "vcan0"
 CONFIG = preset_path("paper_vm.yaml")
 PERIOD = 0.08
-# 640 ms: in the VM, ECU answers reached the bus up to 208 ms after their SYNC when the host was
-# otherwise idle (up to 670 ms with the host's two cores busy with other work).
-DEADLINE_CYCLES = 8
+# 1.28 s. Measured in the VM from candump's log (SYNC k to ECU_Position k): 11 ms median, 30 ms
+# p99, 208 ms worst with the host otherwise idle; up to 1.17 s with the host's two cores busy
+# with other work. A shorter deadline turns that scheduling jitter into COMM_LOST.
+DEADLINE_CYCLES = 16
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
 HOW = (
     "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
@@ -111,7 +113,7 @@ class Rig:
         self.scenario = scenario
         self.design = design
         self.thresholds = thresholds
-        self.procs: dict[str, subprocess.Popen[str]] = {}
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.listening: set[str] = set()
         self.candump: subprocess.Popen[bytes] | None = None
         self.log = workdir / "candump.log"
@@ -120,38 +122,37 @@ class Rig:
         return ["--interface", "socketcan", "--channel", CHANNEL]
 
     def start(self, name: str, argv: list[str]) -> None:
+        """A node process; its stdout and stderr go to ``<name>.out`` / ``<name>.err`` (a pipe
+        nobody reads would block a chatty node, and the files stay for the post-mortem)."""
         self.procs[name] = subprocess.Popen(
             [sys.executable, "-m", "gateway", *argv],
-            stderr=subprocess.PIPE,
-            text=True,
             stdout=(self.workdir / f"{name}.out").open("w"),
+            stderr=(self.workdir / f"{name}.err").open("w"),
         )
 
-    def wait_listening(self, timeout: float = 300) -> None:
-        """Until every started node says it listens (imports take ~20 s in the VM)."""
+    def err(self, name: str) -> str:
+        return (self.workdir / f"{name}.err").read_text()
+
+    def wait_listening(self, timeout: float = 600) -> None:
+        """Until every started node says it listens (a start takes 60 to 90 s in the quiet VM,
+        over 300 s with the host busy)."""
         deadline = time.monotonic() + timeout
         for name, proc in self.procs.items():
-            if name in self.listening:
-                continue
-            assert proc.stderr is not None
-            while True:
-                assert time.monotonic() < deadline, f"{name} did not start within {timeout} s"
-                line = proc.stderr.readline()
-                if not line:
-                    raise AssertionError(f"{name} exited before listening (code {proc.wait()})")
-                if "listening on" in line:
+            while name not in self.listening:
+                if "listening on" in self.err(name):
                     self.listening.add(name)
                     break
+                if proc.poll() is not None:
+                    raise AssertionError(
+                        f"{name} exited before listening (code {proc.returncode}):"
+                        f" {self.err(name)[-2000:]}"
+                    )
+                assert time.monotonic() < deadline, f"{name} did not start within {timeout} s"
+                time.sleep(0.5)
 
     def wait_exit(self, timeout: float = 300) -> dict[str, int]:
         """Nodes leave by themselves 5 s after the last frame (after draining their queue)."""
-        codes = {}
-        for name in list(self.procs):
-            proc = self.procs.pop(name)
-            codes[name] = proc.wait(timeout=timeout)
-            if proc.stderr is not None:
-                (self.workdir / f"{name}.err").write_text(proc.stderr.read())
-        return codes
+        return {name: self.procs.pop(name).wait(timeout=timeout) for name in list(self.procs)}
 
     def gateway(self, agent: int) -> None:
         self.start(
@@ -207,17 +208,25 @@ class Rig:
 
     def wait_bus(
         self, until: Callable[[list[tuple[float, int, bytes]]], bool], what: str, timeout: float
-    ) -> list[tuple[float, int, bytes]]:
-        """Follow the candump log until ``until(frames)`` holds (the bus is the clock here:
-        in the emulated VM a node process takes a minute to start, so wall-clock sleeps lie).
+    ) -> None:
+        """Follow the candump log until ``until(new_frames)`` says so.
+
+        The bus is the clock here: in the emulated VM a node process takes a minute to start,
+        so wall-clock sleeps lie. ``until`` gets only the lines added since its last call (it
+        keeps its own state): decoding the whole log at each poll would eat the VM's CPU.
         """
         deadline = time.monotonic() + timeout
+        offset = 0
         while True:
-            frames = read_candump(self.log, complete_lines_only=True)
-            if until(frames):
-                return frames
+            with self.log.open("rb") as f:
+                f.seek(offset)
+                chunk = f.read()
+            complete = chunk[: chunk.rfind(b"\n") + 1]
+            offset += len(complete)
+            if until(parse_candump(complete.decode())):
+                return
             assert time.monotonic() < deadline, f"{what}: not seen on {CHANNEL} in {timeout} s"
-            time.sleep(0.2)
+            time.sleep(0.5)
 
     def start_loop(self) -> subprocess.Popen[bytes]:
         """candump, three gateways and three ECUs listening, then the FCC (the SYNC)."""
@@ -251,8 +260,8 @@ class Rig:
         self.listening.discard(name)
         proc.send_signal(sig)
         code = proc.wait(timeout=60)
-        if proc.stderr is not None:
-            (self.workdir / f"{name}.err").write_text(proc.stderr.read())
+        dead = self.workdir / f"{name}.err"
+        dead.rename(dead.with_suffix(f".{proc.pid}.err"))  # a restarted node gets a fresh one
         return code
 
     def close(self) -> dict[str, int]:
@@ -277,29 +286,31 @@ def rig(vcan: str, artifacts: tuple[Path, Path], tmp_path: Path) -> Iterator[Rig
         r.candump.wait()
 
 
-def read_candump(path: Path, complete_lines_only: bool = False) -> list[tuple[float, int, bytes]]:
-    """``(timestamp, id, data)`` from a ``candump -L`` log: ``(t) vcan0 123#0011...``.
+def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
+    """``(timestamp, id, data)`` of every frame of a ``candump -L`` log."""
+    return parse_candump(path.read_text())
 
-    ``complete_lines_only`` ignores a last line still being written.
-    """
+
+def parse_candump(text: str) -> list[tuple[float, int, bytes]]:
+    """``(timestamp, id, data)`` from ``candump -L`` lines: ``(t) vcan0 123#0011...``."""
     frames = []
-    text = path.read_text()
-    lines = text.splitlines()
-    if complete_lines_only and lines and not text.endswith("\n"):
-        lines.pop()
-    for line in lines:
+    for line in text.splitlines():
         stamp, _, frame = line.split()[:3]  # python-can adds " R"/" T"
         can_id, _, data = frame.partition("#")
         frames.append((float(stamp.strip("()")), int(can_id, 16), bytes.fromhex(data)))
     return frames
 
 
+@functools.cache
+def dbc() -> cantools.database.can.Database:
+    return cantools.database.load_file(str(default_dbc_path()), strict=True)  # type: ignore[return-value]
+
+
 def status_history(
     frames: list[tuple[float, int, bytes]], gateway: int, agent: int
 ) -> list[tuple[int, float, str]]:
     """(cycle, time, state) of gateway's verdicts about agent, decoded with cantools."""
-    db = cantools.database.load_file(str(default_dbc_path()), strict=True)
-    message = db.get_message_by_name(f"GW_Status_{gateway}")
+    message = dbc().get_message_by_name(f"GW_Status_{gateway}")
     return [
         (int(sig["Cycle"]), t, STATE[int(sig[f"State_A{agent}"])])
         for t, fid, data in frames
@@ -362,8 +373,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
 
 def sync_cycles(frames: list[tuple[float, int, bytes]]) -> list[int]:
     """Cycle counters of the FCC_Command frames, decoded with cantools."""
-    db = cantools.database.load_file(str(default_dbc_path()), strict=True)
-    message = db.get_message_by_name("FCC_Command")
+    message = dbc().get_message_by_name("FCC_Command")
     return [
         int(message.decode(data, decode_choices=False)["Cycle"])
         for _, fid, data in frames
@@ -377,7 +387,7 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
     rig.scenario.write_text("name: vcan-kill\nduration: 240.0\nseed: 22\n")
     fcc = rig.start_loop()
     kill_cycle = 100  # 8 s into the loop
-    rig.wait_bus(lambda f: max(sync_cycles(f), default=-1) >= kill_cycle, "cycle 100", 300)
+    rig.wait_bus(lambda new: max(sync_cycles(new), default=-1) >= kill_cycle, "cycle 100", 300)
     rig.stop("ecu_2", signal.SIGKILL)  # the ECU dies mid-run
     killed = time.time()
     rig.ecu(2, resume=True)  # and is restarted; the actuator kept moving meanwhile
@@ -385,13 +395,18 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
     restarted = time.time()
     print(f"ecu_2 killed at {killed:.2f}, restarted one listening at {restarted:.2f}")
 
-    def recovered(frames: list[tuple[float, int, bytes]]) -> bool:
-        return all(
-            any(t > restarted and s == "OK" for _, t, s in status_history(frames, g, 2))
-            for g in (1, 2, 3)
-        )
+    back: set[int] = set()
 
-    rig.wait_bus(recovered, "agent 2 OK again on every gateway", 120)
+    def recovered(new: list[tuple[float, int, bytes]]) -> bool:
+        for g in (1, 2, 3):
+            if any(t > restarted and s == "OK" for _, t, s in status_history(new, g, 2)):
+                back.add(g)
+        return back == {1, 2, 3}
+
+    try:
+        rig.wait_bus(recovered, "agent 2 OK again on every gateway", 180)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; restarted ecu_2 says: {rig.err('ecu_2')[-2000:]}") from exc
     time.sleep(2.0)  # a few more cycles of OK
     fcc.send_signal(signal.SIGTERM)  # the FCC stops cleanly on SIGTERM
     assert fcc.wait(timeout=60) == 0
@@ -410,8 +425,8 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
             f"GW_Status_{gateway}: agent 2 COMM_LOST at {first_lost_t:.2f}"
             f" ({first_lost_t - killed:.2f} s after the kill, cycle {lost[0][0]})"
         )
-        # Within the 8-cycle deadline (640 ms) plus scheduling in the emulated VM.
-        assert first_lost_t - killed < 2.0
+        # Within the 16-cycle deadline (1.28 s) plus scheduling in the emulated VM.
+        assert first_lost_t - killed < 2.5
         assert all(s != "FAULT" for _, _, s in h), "a lost ECU must never be reported FAULT"
         during = [(c, t, s) for c, t, s in h if t <= end]
         last_lost = max(t for c, t, s in during if s == "COMM_LOST")
