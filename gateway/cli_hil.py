@@ -22,7 +22,7 @@ import numpy as np
 from gateway.bus.codec import CommandFrame, FrameCodec, PositionFrame, bus_load
 from gateway.config import load_scenario, load_system, preset_path
 from gateway.errors import ConfigError
-from gateway.hil import build_and_run, bus_outcomes, scenario_signals
+from gateway.hil import build_and_run, bus_outcomes, make_gateway_node, scenario_signals
 from gateway.monitor import GatewayMonitor, MonitorConfig
 from gateway.progress import ProgressLine
 from gateway.runtime import GatewayNode, Shutdown, StatusObserver, run_fcc, run_node
@@ -125,28 +125,16 @@ def make_gateway(args: argparse.Namespace, system: SystemConfig, codec: FrameCod
     thresholds = load_thresholds(args.thresholds or DEFAULT_THRESHOLDS, system, designs)
     if args.agent not in designs:
         raise ConfigError(f"--agent: expected one of {sorted(designs)}, got {args.agent}")
-    th = thresholds.gateways[args.agent]
-    recorder = None
-    if args.record or args.connect:
-        from gateway.recording import GatewayRecorder  # rerun is slow to import: only if asked
-
-        path = Path(args.record) / f"gateway_{args.agent}.rrd" if args.record else None
-        recorder = GatewayRecorder(
-            args.agent,
-            designs[args.agent].members,
-            th.upper,
-            th.lower,
-            args.recording_id,
-            path=path,
-            connect=args.connect,
-        )
-    monitor = GatewayMonitor(
-        designs[args.agent],
-        th,
-        thresholds.persistence,
-        MonitorConfig(args.deadline_cycles, args.warmup_cycles),
+    return make_gateway_node(
+        args.agent,
+        designs,
+        thresholds,
+        codec,
+        monitor=MonitorConfig(args.deadline_cycles, args.warmup_cycles),
+        record_dir=Path(args.record) if args.record else None,
+        recording_id=args.recording_id,
+        connect=args.connect,
     )
-    return GatewayNode(codec, monitor, recorder=recorder)
 
 
 def cmd_gateway(args: argparse.Namespace) -> int:

@@ -6,6 +6,7 @@ frames on the bus (decoded like any other node would), not from the gateways' in
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +18,14 @@ from gateway.bus.codec import AgentState, FrameCodec
 from gateway.evaluation import Outcome, outcomes
 from gateway.models import FloatArray
 from gateway.monitor import CYCLE_MODULO, GatewayMonitor, MonitorConfig
-from gateway.runtime import GatewayNode, Listener, StatusObserver, run_embedded
+from gateway.runtime import (
+    Clock,
+    FrameLog,
+    GatewayNode,
+    Listener,
+    StatusObserver,
+    run_embedded,
+)
 from gateway.scenario import Scenario, Signals, generate
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
@@ -48,6 +56,50 @@ def scenario_signals(system: SystemConfig, scenario: Scenario) -> Signals:
     )
 
 
+def make_gateway_node(
+    agent_id: int,
+    designs: Mapping[int, FilterDesign],
+    thresholds: Thresholds,
+    codec: FrameCodec,
+    *,
+    monitor: MonitorConfig | None = None,
+    record_dir: Path | None = None,
+    recording_id: str = "hil",
+    connect: str | None = None,
+    clock: Clock = time.monotonic,
+) -> GatewayNode:
+    """The gateway of ``agent_id`` (its monitor, and a recorder when asked), as every mode runs it.
+
+    Live and replayed gateways are built here, so they are the same code with the same
+    parameters. The recording goes to ``record_dir/gateway_<agent_id>.rrd`` and/or a viewer
+    at ``connect``.
+    """
+    th = thresholds.gateways[agent_id]
+    recorder = None
+    if record_dir is not None or connect is not None:
+        from gateway.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
+
+        recorder = GatewayRecorder(
+            agent_id,
+            designs[agent_id].members,
+            th.upper,
+            th.lower,
+            recording_id,
+            path=None if record_dir is None else recording_path(record_dir, agent_id),
+            connect=connect,
+        )
+    return GatewayNode(
+        codec,
+        GatewayMonitor(designs[agent_id], th, thresholds.persistence, monitor),
+        recorder=recorder,
+        clock=clock,
+    )
+
+
+def recording_path(record_dir: Path, agent_id: int) -> Path:
+    return record_dir / f"gateway_{agent_id}.rrd"
+
+
 def build_and_run(
     system: SystemConfig,
     designs: Mapping[int, FilterDesign],
@@ -62,8 +114,13 @@ def build_and_run(
     progress: Callable[[int, int], None] | None = None,
     codec: FrameCodec | None = None,
     listeners: Sequence[Listener] = (),
+    log: FrameLog | None = None,
 ) -> HilRun:
-    """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus."""
+    """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus.
+
+    ``log`` is given every frame on the bus, in the order every node sees them (see
+    :func:`gateway.runtime.run_embedded`).
+    """
     codec = codec or FrameCodec(agents=system.agent_ids)
     signals = scenario_signals(system, scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
@@ -78,24 +135,21 @@ def build_and_run(
         )
         for c, j in enumerate(system.agent_ids)
     }
-    gateways: dict[int, GatewayNode] = {}
-    recordings: list[Path] = []
-    for i in system.agent_ids:
-        th = thresholds.gateways[i]
-        recorder = None
-        if record_dir is not None:
-            from gateway.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
-
-            path = record_dir / f"gateway_{i}.rrd"
-            recorder = GatewayRecorder(
-                i, designs[i].members, th.upper, th.lower, recording_id, path=path
-            )
-            recordings.append(path)
-        gateways[i] = GatewayNode(
+    gateways = {
+        i: make_gateway_node(
+            i,
+            designs,
+            thresholds,
             codec,
-            GatewayMonitor(designs[i], th, thresholds.persistence, monitor),
-            recorder=recorder,
+            monitor=monitor,
+            record_dir=record_dir,
+            recording_id=recording_id,
         )
+        for i in system.agent_ids
+    }
+    recordings = (
+        [] if record_dir is None else [recording_path(record_dir, i) for i in system.agent_ids]
+    )
     observer = StatusObserver(codec)
     try:
         done = run_embedded(
@@ -104,6 +158,8 @@ def build_and_run(
             channel,
             signals.cycles,
             progress,
+            log=log,
+            period=system.frame_period,
         )
     finally:
         for g in gateways.values():
@@ -111,13 +167,12 @@ def build_and_run(
     return HilRun(signals, done, gateways, ecus, observer, recordings)
 
 
-def status_history(observer: StatusObserver, agent_id: int, cycles: int) -> NDArray[np.int64]:
-    """Per cycle, the states gateway ``agent_id`` last reported for agents 1..6 (-1: none yet).
+def status_marks(observer: StatusObserver, agent_id: int) -> list[tuple[int, list[int]]]:
+    """(cycle, states of slots 1..6) of every status frame of gateway ``agent_id``, in order.
 
     Status frames carry the 12-bit cycle counter; they arrive in order, so the counter is
-    unwrapped by counting wraps. Between frames the last reported states hold.
+    unwrapped by counting wraps (cycle 0 is counter 0 of the first wrap).
     """
-    history = np.full((cycles, 6), -1, dtype=np.int64)
     marks: list[tuple[int, list[int]]] = []
     last = -1
     base = 0
@@ -130,9 +185,32 @@ def status_history(observer: StatusObserver, agent_id: int, cycles: int) -> NDAr
             cycle += CYCLE_MODULO
         last = cycle
         marks.append((cycle, [int(frame.states[q]) for q in range(1, 7)]))
+    return marks
+
+
+def status_history(observer: StatusObserver, agent_id: int, cycles: int) -> NDArray[np.int64]:
+    """Per cycle, the states gateway ``agent_id`` last reported for agents 1..6 (-1: none yet).
+
+    Between frames the last reported states hold (see :func:`status_marks`).
+    """
+    history = np.full((cycles, 6), -1, dtype=np.int64)
+    marks = status_marks(observer, agent_id)
     for (start, states), nxt in zip(marks, [*marks[1:], (cycles, [])], strict=True):
         history[start : min(nxt[0], cycles)] = states
     return history
+
+
+def state_transitions(
+    observer: StatusObserver, agent_id: int, monitored: int
+) -> list[tuple[int, AgentState]]:
+    """(cycle, state) each time gateway ``agent_id``'s status frames change their verdict about
+    agent ``monitored`` (the first frame counts as a change)."""
+    changes: list[tuple[int, AgentState]] = []
+    for cycle, states in status_marks(observer, agent_id):
+        state = AgentState(states[monitored - 1])
+        if not changes or changes[-1][1] is not state:
+            changes.append((cycle, state))
+    return changes
 
 
 def bus_outcomes(
@@ -156,4 +234,12 @@ def bus_outcomes(
     return outcomes(t, alarm, members, faulty, system.agent_ids, scenario.fault_onsets())
 
 
-__all__ = ["HilRun", "build_and_run", "bus_outcomes", "status_history"]
+__all__ = [
+    "HilRun",
+    "build_and_run",
+    "bus_outcomes",
+    "make_gateway_node",
+    "state_transitions",
+    "status_history",
+    "status_marks",
+]

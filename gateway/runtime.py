@@ -5,8 +5,12 @@ The bus is always passed in (a ``can.BusABC``); only the CLI creates buses. Two 
 * :func:`run_embedded`: every node in one thread on python-can's in-process ``virtual`` bus,
   each with its own bus object, stepped cycle by cycle (the FCC's SYNC is the clock; nodes
   only talk through the bus). Runs as fast as the CPU allows.
-* :func:`run_fcc`, :func:`run_ecu`, :func:`run_gateway`: one node per process on any
-  python-can bus, in real time (the FCC sends a SYNC every period).
+* :func:`run_fcc`, :func:`run_node`: one node per process on any python-can bus, in real
+  time (the FCC sends a SYNC every period).
+
+Both take an optional ``log`` callback that is given every frame the node receives or sends
+(``gateway.buslog.BusLogWriter`` writes them to a file), and :mod:`gateway.replay` feeds a
+recorded log to the same :class:`GatewayNode` with the log's timestamps as its clock.
 """
 
 from __future__ import annotations
@@ -35,6 +39,32 @@ from gateway.monitor import COMMAND, CycleReport, GatewayMonitor
 from sim_ecus.nodes import EcuNode, FccNode
 
 Progress = Callable[[int, int], None]
+Clock = Callable[[], float]
+FrameLog = Callable[[can.Message], None]
+
+
+@dataclass(frozen=True, slots=True)
+class WatchdogTiming:
+    """The gateway's SYNC watchdog, from the frame period.
+
+    Attributes
+    ----------
+    sync_timeout
+        No SYNC for this long (20 periods, at least 50 ms) and the FCC is lost.
+    status_interval
+        While it is lost, every agent is reported COMM_LOST this often (10 periods).
+    poll
+        The receive loop's timeout: with no frame, the watchdog runs this often.
+    """
+
+    sync_timeout: float
+    status_interval: float
+    poll: float
+
+    @classmethod
+    def for_period(cls, period: float) -> WatchdogTiming:
+        sync_timeout = max(20 * period, 0.05)
+        return cls(sync_timeout, 10 * period, min(0.05, sync_timeout / 2))
 
 
 # --- gateway node ------------------------------------------------------------------------------
@@ -58,6 +88,9 @@ class GatewayNode:
     Status frames go out every ``status_period`` cycles and at once when a verdict changes;
     residual frames (monitoring) every ``residual_period`` cycles when all components exist.
     One malformed frame never stops the node: it is counted and blamed on its source.
+
+    ``clock`` gives the time the SYNC watchdog (:meth:`on_idle`) compares with: the monotonic
+    clock live, the recorded frame's timestamp in replay (:mod:`gateway.replay`).
     """
 
     def __init__(
@@ -68,8 +101,10 @@ class GatewayNode:
         status_period: int = 10,
         residual_period: int = 10,
         recorder: GatewayRecorderLike | None = None,
+        clock: Clock = time.monotonic,
     ) -> None:
         self.codec = codec
+        self.clock = clock
         self.monitor = monitor
         self.agent = monitor.agent_id
         self.status_period = status_period
@@ -84,7 +119,7 @@ class GatewayNode:
             self._source_of[codec.frame_id("position", j)] = j
         self._last_sync: float | None = None
         self._last_lost: float | None = None
-        self.last_activity: float | None = None  # monotonic time of the last SYNC
+        self.last_activity: float | None = None  # clock time of the last SYNC
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         self.counters.received += 1
@@ -100,7 +135,7 @@ class GatewayNode:
             self.events.append(str(exc))
             return []
         if isinstance(frame, CommandFrame):
-            self._last_sync = self.last_activity = time.monotonic()
+            self._last_sync = self.last_activity = self.clock()
             if self._last_lost is not None:
                 self.events.append("SYNC back: re-synchronising")
                 self._last_lost = None
@@ -222,7 +257,10 @@ def run_embedded(
     cycles: int,
     progress: Progress | None = None,
     stop: threading.Event | None = None,
-    log: Callable[[can.Message], None] | None = None,
+    log: FrameLog | None = None,
+    *,
+    period: float = 0.001,
+    start_time: float | None = None,
 ) -> int:
     """Run ``cycles`` SYNC cycles with every node on its own ``virtual`` bus object.
 
@@ -231,22 +269,40 @@ def run_embedded(
 
     After each SYNC, the nodes' buses are drained round-robin until no frame is in flight, so
     every node sees every frame of the cycle before the next SYNC (as on a real bus within a
-    period). Returns the number of cycles run (fewer if ``stop`` was set).
+    period). ``log`` is given every frame in global send order, which is the order in which
+    every node receives them. Returns the number of cycles run (fewer if ``stop`` was set).
+
+    Frames carry the embedded bus's clock, not the wall clock (the loop runs faster than real
+    time): the SYNC of cycle ``k`` is stamped ``start_time + k * period`` and every later frame
+    of the cycle one microsecond after the one before, in send order. A log of the run then has
+    the rig's timing and strictly increasing timestamps (whole microseconds, as candump writes
+    them). ``start_time`` defaults to the wall clock when the run starts.
     """
     buses = [
-        can.Bus(interface="virtual", channel=channel, receive_own_messages=False) for _ in nodes
+        can.Bus(
+            interface="virtual",
+            channel=channel,
+            receive_own_messages=False,
+            preserve_timestamps=True,
+        )
+        for _ in nodes
     ]
     # The FCC sends on the first node's bus object: that node hears everything else, and no
     # bus object fills up with frames that nobody reads.
     fcc_bus = buses[0]
     pairs = list(zip(nodes, buses, strict=True))
     every = max(cycles // 100, 1)
+    start_us = round((time.time() if start_time is None else start_time) * 1e6)
+    period_us = max(round(period * 1e6), 1)
+    tick = start_us - 1  # bus time of the latest frame, in microseconds
     done = 0
     try:
         for k in range(cycles):
             if stop is not None and stop.is_set():
                 break
+            tick = max(start_us + k * period_us, tick + 1)
             command = fcc.command(k)
+            command.timestamp = tick / 1e6
             fcc_bus.send(command)
             if log is not None:
                 log(command)
@@ -258,6 +314,8 @@ def run_embedded(
                     while msg is not None:
                         busy = True
                         for out in node.on_message(msg):
+                            tick += 1
+                            out.timestamp = tick / 1e6
                             bus.send(out)
                             if log is not None:
                                 log(out)
@@ -301,6 +359,7 @@ def run_fcc(
     cycles: int,
     stop: threading.Event,
     progress: Progress | None = None,
+    log: FrameLog | None = None,
 ) -> int:
     """Send a SYNC every ``period`` seconds (absolute schedule: no drift)."""
     start = time.perf_counter()
@@ -313,7 +372,7 @@ def run_fcc(
         delay = target - time.perf_counter()
         if delay > 0:
             stop.wait(delay)
-        bus.send(fcc.command(k))
+        _send(bus, fcc.command(k), log, fail=True)
         if progress is not None and k % every == 0:
             progress(k + 1, cycles)
     return cycles
@@ -325,32 +384,50 @@ def run_node(
     stop: threading.Event,
     idle_timeout: float | None = None,
     period: float = 0.001,
+    log: FrameLog | None = None,
 ) -> None:
     """Answer frames until ``stop`` is set, or ``idle_timeout`` s after the node's last frame of
     interest (the SYNC and positions; other gateways' status frames do not keep it alive, and it
     may wait as long as it likes for the loop to start).
 
-    A gateway also watches the SYNC: 20 periods (at least 50 ms) without one and it reports
-    every agent COMM_LOST each 10 periods until the FCC is back.
+    A gateway also watches the SYNC (:class:`WatchdogTiming`): 20 periods (at least 50 ms)
+    without one and it reports every agent COMM_LOST each 10 periods until the FCC is back.
+    ``log`` is given every frame received and every frame sent, so the node's own log holds
+    its inputs and its outputs.
     """
-    sync_timeout = max(20 * period, 0.05)
+    timing = WatchdogTiming.for_period(period)
     while not stop.is_set():
-        msg = bus.recv(timeout=min(0.05, sync_timeout / 2))
+        msg = bus.recv(timeout=timing.poll)
         now = time.monotonic()
         if isinstance(node, GatewayNode):
-            for out in node.on_idle(now, sync_timeout, 10 * period):
-                _send(bus, out)
+            for out in node.on_idle(now, timing.sync_timeout, timing.status_interval):
+                _send(bus, out, log)
         if msg is None:
             last = node.last_activity
             if idle_timeout is not None and last is not None and now - last > idle_timeout:
                 return
             continue
+        if log is not None:
+            log(msg)
         for out in node.on_message(msg):
-            _send(bus, out)
+            _send(bus, out, log)
 
 
-def _send(bus: can.BusABC, msg: can.Message) -> None:
+def _send(
+    bus: can.BusABC, msg: can.Message, log: FrameLog | None = None, *, fail: bool = False
+) -> None:
+    """Send a frame (stamped with the wall clock, as a receiver's bus would stamp it) and log it.
+
+    A full TX queue must not stop a node (the next cycle sends again): the frame is then
+    dropped, and not logged, unless ``fail``.
+    """
+    msg.timestamp = time.time()
+    msg.is_rx = False
     try:
         bus.send(msg)
     except can.CanError:
-        pass  # a full TX queue must not stop the node; the next cycle sends again
+        if fail:
+            raise
+        return
+    if log is not None:
+        log(msg)
