@@ -10,6 +10,7 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   ecu        simulated actuator ECU (answers each command with its position)
   gateway    the diagnostic gateway of one agent (fault-status frames, recording)
   demo       the whole rig on the embedded bus (or one process per node on a real bus)
+  replay     diagnose a recorded bus log offline, or play it onto a bus
   bench      the gateway's cost per cycle and the frame rate it sustains
 """
 

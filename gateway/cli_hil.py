@@ -1,4 +1,4 @@
-"""The HIL subcommands of ``hil-fdi``: fcc, ecu, gateway, demo, bench.
+"""The HIL subcommands of ``hil-fdi``: fcc, ecu, gateway, demo, replay, bench.
 
 Buses are created here only: ``--interface/--channel/--bitrate`` or, when they are omitted,
 python-can's own configuration (``~/.canrc``, ``CAN_INTERFACE``/``CAN_CHANNEL``).
@@ -14,12 +14,13 @@ import uuid
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
 
 from gateway.bus.codec import CommandFrame, FrameCodec, PositionFrame, bus_load
+from gateway.buslog import BusLogWriter, open_log
 from gateway.config import load_scenario, load_system, preset_path
 from gateway.errors import ConfigError
 from gateway.hil import build_and_run, bus_outcomes, make_gateway_node, scenario_signals
@@ -29,6 +30,9 @@ from gateway.runtime import GatewayNode, Shutdown, StatusObserver, run_fcc, run_
 from gateway.system import SystemConfig
 from sim_ecus.nodes import EcuNode, FccNode
 
+if TYPE_CHECKING:
+    from gateway.logaudit import ReplayReport
+
 DEMO_SCENARIO = "scenario_demo.yaml"
 
 
@@ -37,6 +41,26 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--interface", default=None, help="python-can interface, e.g. socketcan, pcan")
     g.add_argument("--channel", default=None, help="channel, e.g. vcan0, can0, PCAN_USBBUS1")
     g.add_argument("--bitrate", type=int, default=None, help="bit rate, e.g. 1000000")
+
+
+def add_log_arguments(p: argparse.ArgumentParser, default: str | None = None) -> None:
+    from gateway.buslog import FORMATS
+
+    g = p.add_argument_group("bus log (python-can's writers, format by suffix)")
+    g.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="write every frame seen and sent to this file: "
+        + ", ".join(f"{s} {d}" for s, d in FORMATS.items())
+        + (f" (default {default})" if default else ""),
+    )
+    g.add_argument(
+        "--log-max-bytes",
+        type=int,
+        default=0,
+        help="rotate the log when it reaches this size (default 0: never; not for .mf4)",
+    )
 
 
 def open_bus(args: argparse.Namespace) -> can.BusABC:
@@ -69,16 +93,30 @@ def cmd_fcc(args: argparse.Namespace) -> int:
     codec = FrameCodec(agents=system.agent_ids)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     cycles = args.cycles or signals.cycles
-    bus = open_bus(args)
+    log = open_log(args.log, args.log_max_bytes)
+    try:
+        bus = open_bus(args)
+    except ConfigError:
+        _close_log(log)
+        raise
     progress = ProgressLine("fcc")
     try:
         with Shutdown() as stop:
-            time.sleep(args.start_delay)
-            done = run_fcc(bus, fcc, system.frame_period, cycles, stop, progress.update)
+            stop.wait(args.start_delay)
+            done = run_fcc(bus, fcc, system.frame_period, cycles, stop, progress.update, log)
     finally:
         bus.shutdown()
+        _close_log(log)  # complete also on SIGINT/SIGTERM: Shutdown only set the event
     print(f"fcc: sent {done} commands at {1 / system.frame_period:g} Hz", file=sys.stderr)
     return 0
+
+
+def _close_log(log: BusLogWriter | None, name: str = "") -> None:
+    if log is None:
+        return
+    log.close()
+    rotated = f", rotated into {len(log.files)} files" if log.rotated else ""
+    print(f"{name or 'bus log'}: {log.frames} frames in {log.path}{rotated}", file=sys.stderr)
 
 
 def cmd_ecu(args: argparse.Namespace) -> int:
@@ -106,13 +144,22 @@ def cmd_ecu(args: argparse.Namespace) -> int:
         signals.f[:, 0, c],
         resume_commands=resume,
     )
-    bus = open_bus(args)
+    log = open_log(args.log, args.log_max_bytes)
+    try:
+        bus = open_bus(args)
+    except ConfigError:
+        _close_log(log)
+        raise
     try:
         with Shutdown() as stop:
             print(f"ecu {args.agent}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
-            run_node(bus, node, stop, idle_timeout=args.idle_timeout)
+            run_node(
+                bus, node, stop, idle_timeout=args.idle_timeout, period=system.frame_period,
+                log=log,
+            )
     finally:
         bus.shutdown()
+        _close_log(log, f"ecu {args.agent}")
     print(f"ecu {args.agent}: answered up to cycle {node.cycle}", file=sys.stderr)
     return 0
 
@@ -141,7 +188,14 @@ def cmd_gateway(args: argparse.Namespace) -> int:
     system = load_system(args.config)
     codec = FrameCodec(agents=system.agent_ids)
     node = make_gateway(args, system, codec)
-    bus = open_bus(args)
+    log = None
+    try:
+        log = open_log(args.log, args.log_max_bytes)
+        bus = open_bus(args)
+    except ConfigError:
+        node.close()
+        _close_log(log)
+        raise
     try:
         with Shutdown() as stop:
             print(
@@ -149,10 +203,18 @@ def cmd_gateway(args: argparse.Namespace) -> int:
                 file=sys.stderr,
                 flush=True,
             )
-            run_node(bus, node, stop, idle_timeout=args.idle_timeout, period=system.frame_period)
+            run_node(
+                bus,
+                node,
+                stop,
+                idle_timeout=args.idle_timeout,
+                period=system.frame_period,
+                log=log,
+            )
     finally:
-        node.close()  # flushes the recording, also on SIGINT/SIGTERM
+        node.close()  # flushes the recording and the log, also on SIGINT/SIGTERM
         bus.shutdown()
+        _close_log(log, f"gateway {args.agent}")
     h = node.monitor.health
     print(
         f"gateway {args.agent}: {node.reports} cycles,"
@@ -169,6 +231,25 @@ def cmd_gateway(args: argparse.Namespace) -> int:
 # --- demo --------------------------------------------------------------------------------------
 
 
+def _diagnosis(
+    system: SystemConfig, scenario: Any, observer: StatusObserver, signals: Any, cycles: int
+) -> tuple[str, str, int]:
+    """The detection table read off the status frames, its verdict line and exit code."""
+    from gateway.cli import OUTCOME_HEADERS, outcome_rows, table
+
+    rows = bus_outcomes(observer, signals, cycles, system, scenario)
+    missed = [r for r in rows if r.onset is not None and not r.isolated]
+    false_alarms = sum(r.false_alarms for r in rows)
+    if missed or false_alarms:
+        verdict = (
+            f"DIAGNOSIS FAILED: {len(missed)} faults missed or not isolated,"
+            f" {false_alarms} false alarms"
+        )
+        return table(OUTCOME_HEADERS, outcome_rows(rows)), verdict, 1
+    verdict = "every fault detected and isolated by every gateway that monitors it; no false alarm"
+    return table(OUTCOME_HEADERS, outcome_rows(rows)), verdict, 0
+
+
 def _print_summary(
     system: SystemConfig,
     scenario: Any,
@@ -179,15 +260,14 @@ def _print_summary(
     recordings: Sequence[Path],
     out_dir: Path,
     elapsed: float,
+    log: BusLogWriter | None = None,
 ) -> int:
-    from gateway.cli import OUTCOME_HEADERS, outcome_rows, table
-
-    rows = bus_outcomes(observer, signals, cycles, system, scenario)
+    outcome_table, verdict, code = _diagnosis(system, scenario, observer, signals, cycles)
     print(
         f"\nHIL run '{scenario.name}': {cycles} cycles of {system.frame_period * 1e3:g} ms"
         f" in {elapsed:.1f} s; verdicts decoded from the GW_Status frames on the bus:"
     )
-    print(table(OUTCOME_HEADERS, outcome_rows(rows)))
+    print(outcome_table)
     codec = FrameCodec(agents=system.agent_ids)
     load = bus_load({fid: 1.0 / period for fid, period in codec.cycle_times().items()}, 1_000_000)
     print(
@@ -206,16 +286,11 @@ def _print_summary(
             f"\nrecordings: {' '.join(str(p) for p in recordings)}"
             f"\nopen them together: rerun {out_dir}/*.rrd"
         )
-    missed = [r for r in rows if r.onset is not None and not r.isolated]
-    false_alarms = sum(r.false_alarms for r in rows)
-    if missed or false_alarms:
-        print(
-            f"DIAGNOSIS FAILED: {len(missed)} faults missed or not isolated,"
-            f" {false_alarms} false alarms"
-        )
-        return 1
-    print("every fault detected and isolated by every gateway that monitors it; no false alarm")
-    return 0
+    if log is not None:
+        files = " ".join(str(f) for f in log.files)
+        print(f"bus log: {log.frames} frames in {files}\nreplay it: hil-fdi replay {log.path}")
+    print(verdict)
+    return code
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -231,30 +306,39 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-demo")
     out_dir.mkdir(parents=True, exist_ok=True)
     recording_id = f"hil-fdi-{uuid.uuid4()}"
+    log = None if args.no_log else open_log(args.log or out_dir / "bus.log", args.log_max_bytes)
     started = time.perf_counter()
-    if args.interface is None and args.channel is None:
-        progress = ProgressLine(f"demo on the embedded virtual bus ({scenario.duration:g} s)")
-        run = build_and_run(
-            system,
-            designs,
-            thresholds,
-            scenario,
-            record_dir=out_dir,
-            recording_id=recording_id,
-            progress=progress.update,
-        )
-        return _print_summary(
-            system,
-            scenario,
-            run.observer,
-            run.signals,
-            run.cycles,
-            run.gateways,
-            run.recordings,
-            out_dir,
-            time.perf_counter() - started,
-        )
-    return _demo_processes(args, system, scenario, scenario_path, out_dir, recording_id)
+    try:
+        if args.interface is None and args.channel is None:
+            progress = ProgressLine(f"demo on the embedded virtual bus ({scenario.duration:g} s)")
+            run = build_and_run(
+                system,
+                designs,
+                thresholds,
+                scenario,
+                record_dir=out_dir,
+                recording_id=recording_id,
+                progress=progress.update,
+                log=log,
+            )
+            if log is not None:
+                log.close()  # complete before the summary points at it
+            return _print_summary(
+                system,
+                scenario,
+                run.observer,
+                run.signals,
+                run.cycles,
+                run.gateways,
+                run.recordings,
+                out_dir,
+                time.perf_counter() - started,
+                log,
+            )
+        return _demo_processes(args, system, scenario, scenario_path, out_dir, recording_id, log)
+    finally:
+        if log is not None:
+            log.close()
 
 
 def _demo_processes(
@@ -264,8 +348,10 @@ def _demo_processes(
     scenario_path: Path,
     out_dir: Path,
     recording_id: str,
+    log: BusLogWriter | None = None,
 ) -> int:
-    """One OS process per node on a real bus; this process only watches the status frames."""
+    """One OS process per node on a real bus; this process watches the status frames and logs
+    every frame it sees (``log``)."""
     from gateway.cli import DEFAULT_DESIGN, DEFAULT_THRESHOLDS
 
     exe = [sys.executable, "-m", "gateway"]
@@ -321,15 +407,18 @@ def _demo_processes(
         spawn("fcc", ["fcc", *common])
         started = time.perf_counter()
         fcc_proc = procs[-1]
-        while fcc_proc.poll() is None:
+        def watch() -> None:
             msg = bus.recv(timeout=0.1)
             if msg is not None:
                 observer.on_message(msg)
+                if log is not None:
+                    log(msg)
+
+        while fcc_proc.poll() is None:
+            watch()
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(p.poll() is None for p in procs):
-            msg = bus.recv(timeout=0.1)
-            if msg is not None:
-                observer.on_message(msg)
+            watch()
     finally:
         for p in procs:
             if p.poll() is None:
@@ -340,6 +429,8 @@ def _demo_processes(
             except subprocess.TimeoutExpired:
                 p.kill()
         bus.shutdown()
+        if log is not None:
+            log.close()
     failed = [(p.args, p.returncode) for p in procs if p.returncode not in (0, -15)]
     if failed:
         print(f"node processes failed: {failed}; logs in {logs}", file=sys.stderr)
@@ -354,8 +445,135 @@ def _demo_processes(
         sorted(out_dir.glob("gateway_*.rrd")),
         out_dir,
         time.perf_counter() - started,
+        log,
     )
     return code or (1 if failed else 0)
+
+
+# --- replay ------------------------------------------------------------------------------------
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from gateway.artifacts import load_designs, load_thresholds
+    from gateway.buslog import audit_for, read_log
+    from gateway.cli import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, table
+    from gateway.hil import state_transitions
+    from gateway.replay import Pacer, gateway_inputs, play_to_bus, replay
+
+    system = load_system(args.config)
+    codec = FrameCodec(agents=system.agent_ids)
+    source: Path = args.log_file
+    audit = audit_for(source, codec.frame_ids)
+    frames = read_log(source, audit)
+    if args.to_bus:
+        bus = open_bus(args)
+        started = time.perf_counter()
+        try:
+            with Shutdown() as stop:
+                sent, refused = play_to_bus(
+                    frames,
+                    bus,
+                    ids=None if args.all_frames else gateway_inputs(codec),
+                    pacer=Pacer(stop),
+                    stop=stop,
+                )
+        finally:
+            bus.shutdown()
+        _print_log_report(audit.report())
+        which = "every frame" if args.all_frames else "the FCC and ECU frames"
+        print(
+            f"played {which} of {source} onto {args.interface or 'the default bus'}"
+            f" {args.channel or ''}: {sent} frames sent, {refused} refused by the bus,"
+            f" in {time.perf_counter() - started:.1f} s"
+        )
+        return 0
+
+    designs = load_designs(args.design or DEFAULT_DESIGN, system)
+    thresholds = load_thresholds(args.thresholds or DEFAULT_THRESHOLDS, system, designs)
+    agents = args.agent or sorted(designs)
+    unknown = [a for a in agents if a not in designs]
+    if unknown:
+        raise ConfigError(f"--agent: expected agents of {sorted(designs)}, got {unknown}")
+    out = args.out or source.with_name(f"{source.stem}.replay{source.suffix}")
+    if out.resolve() == source.resolve():
+        raise ConfigError(f"--out: expected a file other than the log replayed, got {out}")
+    recording_id = args.recording_id or f"hil-fdi-replay-{source.stem}"
+    monitor = MonitorConfig(args.deadline_cycles, args.warmup_cycles)
+    log = open_log(out)
+    gateways = {}
+    try:
+        for i in agents:
+            gateways[i] = make_gateway_node(
+                i,
+                designs,
+                thresholds,
+                codec,
+                monitor=monitor,
+                record_dir=args.record,
+                recording_id=recording_id,
+            )
+        with Shutdown() as stop:
+            result = replay(
+                frames,
+                gateways,
+                codec,
+                period=system.frame_period,
+                out=log,
+                pacer=Pacer(stop) if args.realtime else None,
+                stop=stop,
+            )
+    finally:
+        for g in gateways.values():
+            g.close()
+        if log is not None:
+            log.close()
+    report = audit.report()
+    _print_log_report(report)
+    rate = result.cycles / result.elapsed if result.elapsed > 0 else float("inf")
+    print(
+        f"replayed {result.frames} frames ({result.cycles} cycles of"
+        f" {system.frame_period * 1e3:g} ms) through gateways {agents} in"
+        f" {result.elapsed:.2f} s ({rate:,.0f} cycles/s); {result.outputs} frames sent,"
+        f" written to {out}"
+    )
+    rows = []
+    for i, g in gateways.items():
+        for j in g.monitor.members:
+            changes = state_transitions(result.observer, i, j)
+            rows.append(
+                [i, j, ", ".join(f"{s.name} at {c}" for c, s in changes) or "no status frame"]
+            )
+    print("\nverdicts of the replayed status frames (state from cycle):")
+    print(table(["gateway", "about agent", "states"], rows))
+    for i, g in gateways.items():
+        print(
+            f"gateway {i}: {g.reports} cycles, bad frames {g.counters.bad or 0},"
+            f" foreign frames {g.counters.foreign}, events: {len(g.events)}"
+            + (f" (first: {g.events[0]})" if g.events else "")
+        )
+    if args.record:
+        print(f"recordings: rerun {args.record}/*.rrd")
+    if args.scenario is None:
+        return 0
+    scenario = load_scenario(args.scenario)
+    signals = scenario_signals(system, scenario)
+    cycles = min(result.cycles, signals.cycles)
+    outcome_table, verdict, code = _diagnosis(
+        system, scenario, result.observer, signals, cycles
+    )
+    print(f"\nagainst scenario '{scenario.name}' (its fault onsets; the log does not know them):")
+    print(outcome_table)
+    print(verdict)
+    return code
+
+
+def _print_log_report(report: ReplayReport) -> None:
+    if report.clean:
+        print(f"{report.source}: {report.frames} frames, no problem found")
+        return
+    print(f"{report.source}: {report.frames} frames read; replay carried on past:")
+    for line in report.lines():
+        print(f"  {line}")
 
 
 # --- bench -------------------------------------------------------------------------------------
@@ -478,6 +696,7 @@ def add_parsers(sub: Any, common: Any) -> None:
         " commands; its cycle counter clocks the loop.",
     )
     node_args(p)
+    add_log_arguments(p)
     p.add_argument("--cycles", type=int, default=None, help="cycles to send (default: scenario)")
     p.add_argument(
         "--start-delay",
@@ -495,6 +714,7 @@ def add_parsers(sub: Any, common: Any) -> None:
         " ECU_Position_N with the same cycle counter.",
     )
     node_args(p)
+    add_log_arguments(p)
     p.add_argument("--agent", type=int, required=True, help="agent id of this ECU")
     p.add_argument(
         "--resume",
@@ -519,6 +739,7 @@ def add_parsers(sub: Any, common: Any) -> None:
     )
     common(p)
     add_bus_arguments(p)
+    add_log_arguments(p)
     p.add_argument("--agent", type=int, required=True, help="agent id of this gateway")
     p.add_argument("--design", type=Path, default=None, help="design artifact")
     p.add_argument("--thresholds", type=Path, default=None, help="thresholds file")
@@ -574,6 +795,8 @@ def add_parsers(sub: Any, common: Any) -> None:
     p.add_argument(
         "--out-dir", type=Path, default=None, help="recordings and logs (default runs/<time>-demo)"
     )
+    add_log_arguments(p, default="<out-dir>/bus.log")
+    p.add_argument("--no-log", action="store_true", help="do not log the bus")
     p.add_argument(
         "--start-delay",
         type=float,
@@ -581,6 +804,67 @@ def add_parsers(sub: Any, common: Any) -> None:
         help="multi-process: seconds for the nodes to start before the SYNC",
     )
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser(
+        "replay",
+        help="diagnose a recorded bus log offline, or play it onto a bus",
+        description="Run the gateways over a recorded bus log (candump .log, .asc, .blf,"
+        " .mf4) in file order, as fast as possible (or --realtime), and write their"
+        " status and residual frames (--out), Rerun recordings (--record) and a summary;"
+        " the verdicts are those the same gateways gave live on that traffic. With"
+        " --to-bus, send the log's frames onto a bus at their recorded timing instead"
+        " (like canplayer), to drive a gateway under test. Bad lines, foreign ids and"
+        " timestamps that go backwards or repeat are counted and reported.",
+    )
+    common(p)
+    add_bus_arguments(p)
+    p.add_argument("log_file", type=Path, metavar="LOG", help="the recorded bus log")
+    p.add_argument(
+        "--agent",
+        type=int,
+        action="append",
+        default=None,
+        help="gateway to replay (repeat for several; default: all)",
+    )
+    p.add_argument("--design", type=Path, default=None, help="design artifact")
+    p.add_argument("--thresholds", type=Path, default=None, help="thresholds file")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="log of the replayed gateways' frames (default <LOG stem>.replay<suffix> beside"
+        " LOG)",
+    )
+    p.add_argument("--record", type=Path, default=None, help="directory for gateway_<N>.rrd")
+    p.add_argument(
+        "--recording-id", default=None, help="Rerun recording id (default hil-fdi-replay-<LOG>)"
+    )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="scenario the log was recorded with: adds the detection table (fault onsets)",
+    )
+    p.add_argument(
+        "--deadline-cycles", type=int, default=2, help="as for the gateway (default 2)"
+    )
+    p.add_argument(
+        "--warmup-cycles", type=int, default=200, help="as for the gateway (default 200)"
+    )
+    p.add_argument(
+        "--realtime", action="store_true", help="keep the recorded spacing of the frames"
+    )
+    p.add_argument(
+        "--to-bus",
+        action="store_true",
+        help="send the log onto the bus (--interface/--channel) at recorded timing",
+    )
+    p.add_argument(
+        "--all-frames",
+        action="store_true",
+        help="with --to-bus: every frame, not only the FCC and ECU frames",
+    )
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser(
         "bench",

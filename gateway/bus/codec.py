@@ -554,6 +554,11 @@ class FrameCodec:
                 f" (none for 'command'), got ({kind!r}, {agent!r})"
             ) from None
 
+    @property
+    def frame_ids(self) -> frozenset[int]:
+        """Ids of every frame this codec handles (the DBC's frames of its agents)."""
+        return frozenset(self._layouts)
+
     def name(self, frame_id: int) -> str:
         """DBC name of a frame this codec handles (``KeyError`` otherwise)."""
         return self._layouts[frame_id].name
