@@ -7,6 +7,7 @@ import logging
 import os
 import threading
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
@@ -104,3 +105,70 @@ def no_leaks() -> Iterator[None]:
     assert not extra_threads, f"threads left running: {extra_threads}"
     extra_children = _children() - children
     assert not extra_children, f"child processes left running: {sorted(extra_children)}"
+
+
+# --- a recorded demo run (record and replay tests) ---------------------------------------------
+
+RECORDED_SCENARIO = """\
+name: recorded
+duration: 4.0
+seed: 31
+faults:
+  - {agent: 1, kind: step, onset: 2.0, size: 0.3}
+  - {agent: 3, kind: step, onset: 3.2, size: -0.3}
+"""
+
+
+@dataclass(frozen=True)
+class RecordedRun:
+    """``hil-fdi demo`` of a 4 s scenario with two faults, and the files it used and made."""
+
+    out_dir: Path
+    log: Path
+    scenario: Path
+    design: Path
+    thresholds: Path
+    stdout: str
+
+
+@pytest.fixture(scope="session")
+def recorded(
+    tmp_path_factory: pytest.TempPathFactory,
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    thresholds: Thresholds,
+) -> RecordedRun:
+    """The demo run through the CLI, which logs the bus to ``bus.log`` by default."""
+    import contextlib
+    import io
+
+    from gateway.artifacts import save_designs, save_thresholds
+    from gateway.cli import main
+
+    root = tmp_path_factory.mktemp("recorded")
+    scenario = root / "scenario.yaml"
+    scenario.write_text(RECORDED_SCENARIO)
+    design = root / "design.json"
+    save_designs(design, designs, system)
+    threshold_file = root / "thresholds.json"
+    save_thresholds(threshold_file, thresholds)
+    out_dir = root / "demo"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        code = main(
+            [
+                "demo",
+                "--scenario",
+                str(scenario),
+                "--design",
+                str(design),
+                "--thresholds",
+                str(threshold_file),
+                "--out-dir",
+                str(out_dir),
+            ]
+        )
+    assert code == 0, stdout.getvalue()
+    return RecordedRun(
+        out_dir, out_dir / "bus.log", scenario, design, threshold_file, stdout.getvalue()
+    )
