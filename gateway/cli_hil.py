@@ -93,12 +93,7 @@ def cmd_fcc(args: argparse.Namespace) -> int:
     codec = FrameCodec(agents=system.agent_ids)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     cycles = args.cycles or signals.cycles
-    log = open_log(args.log, args.log_max_bytes)
-    try:
-        bus = open_bus(args)
-    except ConfigError:
-        _close_log(log)
-        raise
+    log, bus = _open_log_and_bus(args)
     progress = ProgressLine("fcc")
     try:
         with Shutdown() as stop:
@@ -109,6 +104,17 @@ def cmd_fcc(args: argparse.Namespace) -> int:
         _close_log(log)  # complete also on SIGINT/SIGTERM: Shutdown only set the event
     print(f"fcc: sent {done} commands at {1 / system.frame_period:g} Hz", file=sys.stderr)
     return 0
+
+
+def _open_log_and_bus(args: argparse.Namespace) -> tuple[BusLogWriter | None, can.BusABC]:
+    """The node's ``--log`` (if any) and its bus; the log is closed again if the bus fails."""
+    log = open_log(args.log, args.log_max_bytes)
+    try:
+        return log, open_bus(args)
+    except ConfigError:
+        if log is not None:
+            log.close()
+        raise
 
 
 def _close_log(log: BusLogWriter | None, name: str = "") -> None:
@@ -144,12 +150,7 @@ def cmd_ecu(args: argparse.Namespace) -> int:
         signals.f[:, 0, c],
         resume_commands=resume,
     )
-    log = open_log(args.log, args.log_max_bytes)
-    try:
-        bus = open_bus(args)
-    except ConfigError:
-        _close_log(log)
-        raise
+    log, bus = _open_log_and_bus(args)
     try:
         with Shutdown() as stop:
             print(f"ecu {args.agent}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
@@ -188,13 +189,10 @@ def cmd_gateway(args: argparse.Namespace) -> int:
     system = load_system(args.config)
     codec = FrameCodec(agents=system.agent_ids)
     node = make_gateway(args, system, codec)
-    log = None
     try:
-        log = open_log(args.log, args.log_max_bytes)
-        bus = open_bus(args)
+        log, bus = _open_log_and_bus(args)
     except ConfigError:
         node.close()
-        _close_log(log)
         raise
     try:
         with Shutdown() as stop:

@@ -187,6 +187,25 @@ def _nth(lines: list[str], frame_id: str, n: int) -> int:
     return hits[n]
 
 
+def _replay_lines(
+    recorded: RecordedRun, lines: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> tuple[str, Path]:
+    """Replay an edited copy of the recording: (printed summary, output log)."""
+    path = tmp_path / "edited.log"
+    path.write_text("".join(lines))
+    out = tmp_path / "out.log"
+    return run_replay(recorded, path, out, capsys), out
+
+
+def _first(out: Path, agent: int, state: str) -> list[int | None]:
+    """Per gateway 1..3, the first cycle it reported ``state`` about ``agent``."""
+    frames = status_frames(out)
+    return [
+        next((c for c, s in transitions(frames[0x120 + g], g)[agent] if s == state), None)
+        for g in (1, 2, 3)
+    ]
+
+
 def _is_prefix(short: list[bytes], full: list[bytes]) -> bool:
     return full[: len(short)] == short
 
@@ -247,15 +266,13 @@ def test_foreign_traffic_and_malformed_lines_are_counted_and_ignored(
             out.append("this is not a candump line\n")
             out.append(f"{stamp} vcan0 100#00112\n")  # odd number of hex digits
             first_bad = first_bad or len(out) - 1
-    path = tmp_path / "mixed.log"
-    path.write_text("".join(out))
     inserted = sum(1 for k in range(len(lines)) if k % 500 == 100)
-    text = run_replay(recorded, path, tmp_path / "out.log", capsys)
+    text, replayed = _replay_lines(recorded, out, tmp_path, capsys)
     assert (
         f"{4 * inserted} frames with ids not in the DBC; first at line {first_foreign}" in text
     )
     assert f"{2 * inserted} unreadable (not replayed); first at line {first_bad}" in text
-    assert status_frames(tmp_path / "out.log") == status_frames(clean)
+    assert status_frames(replayed) == status_frames(clean)
 
 
 def test_timestamps_going_backwards_are_reported_and_frames_kept_in_file_order(
@@ -265,11 +282,9 @@ def test_timestamps_going_backwards_are_reported_and_frames_kept_in_file_order(
     k = _nth(lines, "112", 700)
     a, b = lines[k].split(" ", 1), lines[k + 1].split(" ", 1)
     lines[k], lines[k + 1] = f"{b[0]} {a[1]}", f"{a[0]} {b[1]}"  # timestamps swapped
-    path = tmp_path / "swapped.log"
-    path.write_text("".join(lines))
-    text = run_replay(recorded, path, tmp_path / "out.log", capsys)
+    text, out = _replay_lines(recorded, lines, tmp_path, capsys)
     assert f"1 timestamps going backwards; first at line {k + 2}" in text
-    assert status_frames(tmp_path / "out.log") == status_frames(clean)
+    assert status_frames(out) == status_frames(clean)
 
 
 def test_a_position_frame_out_of_order_is_late_never_a_fault(
@@ -280,16 +295,10 @@ def test_a_position_frame_out_of_order_is_late_never_a_fault(
     later = _nth(lines, "100", 903)  # after the SYNC of two cycles later: past its deadline
     moved = lines.pop(k)
     lines.insert(later, moved)  # (the pop shifted `later` by one: it lands after that SYNC)
-    path = tmp_path / "late.log"
-    path.write_text("".join(lines))
-    text = run_replay(recorded, path, tmp_path / "out.log", capsys)
+    text, out = _replay_lines(recorded, lines, tmp_path, capsys)
     assert f"1 timestamps going backwards; first at line {later + 1}" in text
-    frames = status_frames(tmp_path / "out.log")
-    for gateway in (1, 2, 3):
-        about3 = transitions(frames[0x120 + gateway], gateway)[3]
-        lost = [c for c, s in about3 if s == "COMM_LOST"]
-        assert lost and 900 <= lost[0] <= 902
-    assert faults(tmp_path / "out.log") == faults(clean)
+    assert all(c is not None and 900 <= c <= 902 for c in _first(out, 3, "COMM_LOST"))
+    assert faults(out) == faults(clean)
 
 
 def test_a_duplicated_position_frame_is_data_invalid_never_a_fault(
@@ -298,16 +307,10 @@ def test_a_duplicated_position_frame_is_data_invalid_never_a_fault(
     lines = _lines(recorded)
     k = _nth(lines, "111", 1000)
     lines.insert(k + 1, lines[k])  # the same frame twice, same timestamp
-    path = tmp_path / "dup.log"
-    path.write_text("".join(lines))
-    text = run_replay(recorded, path, tmp_path / "out.log", capsys)
+    text, out = _replay_lines(recorded, lines, tmp_path, capsys)
     assert f"1 timestamps repeating the previous one; first at line {k + 2}" in text
-    frames = status_frames(tmp_path / "out.log")
-    for gateway in (1, 2, 3):
-        about1 = transitions(frames[0x120 + gateway], gateway)[1]
-        invalid = [c for c, s in about1 if s == "DATA_INVALID"]
-        assert invalid and 1000 <= invalid[0] <= 1002
-    assert faults(tmp_path / "out.log") == faults(clean)
+    assert all(c is not None and 1000 <= c <= 1002 for c in _first(out, 1, "DATA_INVALID"))
+    assert faults(out) == faults(clean)
 
 
 def test_unknown_log_format_is_refused_with_the_supported_ones(
