@@ -52,10 +52,12 @@ __all__ = [
     "build_ehsa",
     "build_ema",
     "build_from_parameters",
+    "paper_parameters",
     "paper_parameters_eha",
     "paper_parameters_ehsa",
     "paper_parameters_ema",
     "parameters_from_mapping",
+    "scaled_parameters",
 ]
 
 _SPOOL_ORDERS: Final = (1, 2)
@@ -835,3 +837,49 @@ def paper_parameters_eha() -> EHAParameters:
         k_L=1.8182e6 * m_EH,
         K_direct=6.630 * J_m,
     )
+
+
+def paper_parameters(kind: str) -> dict[str, object]:
+    """The Section 5 parameters of actuator ``kind`` as a plain mapping (field name to value).
+
+    A configuration file uses this as ``parameters: paper``, optionally with
+    ``parameter_scale`` to make a second actuator of the same kind that is not a bit-identical
+    twin of the first (see :func:`scaled_parameters`).
+    """
+    makers = {
+        "EMA": paper_parameters_ema,
+        "EHSA": paper_parameters_ehsa,
+        "EHA": paper_parameters_eha,
+    }
+    if kind not in makers:
+        raise ConfigError(f"kind: expected one of {', '.join(ACTUATOR_KINDS)}, got {kind!r}")
+    params = makers[kind]()
+    return {f.name: getattr(params, f.name) for f in fields(params)}
+
+
+def scaled_parameters(
+    params_mapping: Mapping[str, object], scale: Mapping[str, object], *, where: str = ""
+) -> dict[str, object]:
+    """``params_mapping`` with the named parameters multiplied by their factors.
+
+    Used for a manufacturing tolerance between two actuators of one kind, e.g.
+    ``{"R_EM": 1.05}`` for a winding resistance 5 % above nominal.
+    """
+    prefix = f"{where}." if where else ""
+    if not isinstance(scale, Mapping):
+        raise ConfigError(
+            f"{prefix}parameter_scale: expected a mapping of parameter names to factors,"
+            f" got {scale!r}"
+        )
+    scaled = dict(params_mapping)
+    for name, factor in scale.items():
+        value = scaled.get(name)
+        if not isinstance(value, numbers.Real) or isinstance(value, bool):
+            raise ConfigError(
+                f"{prefix}parameter_scale.{name}: expected one of the numeric parameters"
+                f" {', '.join(k for k, v in scaled.items() if isinstance(v, float))}, got {name!r}"
+            )
+        scaled[name] = float(value) * _number(
+            f"{prefix}parameter_scale.{name}", factor, allow_zero=False
+        )
+    return scaled

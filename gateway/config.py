@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from gateway.builders import build_from_parameters
+from gateway.builders import build_from_parameters, paper_parameters, scaled_parameters
 from gateway.errors import ConfigError
 from gateway.models import ACTUATOR_KINDS, AgentModel
 from gateway.scenario import AdmissibleSet, FaultSpec, Scenario, Sinusoid
@@ -98,6 +98,7 @@ AGENT_KEYS = {
     "B_f",
     "C",
     "parameters",
+    "parameter_scale",
     "position_resolution",
     "disturbance_bound",
     "reference_bandwidth_hz",
@@ -140,14 +141,21 @@ def system_from_mapping(data: Any) -> SystemConfig:
         if "parameters" in entry:
             if any(key in entry for key in ("A", "B_u", "B_d", "B_f", "C")):
                 raise ConfigError(f"{where}: give either 'parameters' or matrices, not both")
+            params = entry["parameters"]
+            if params == "paper":
+                params = paper_parameters(kind)
+            if "parameter_scale" in entry and isinstance(params, Mapping):
+                params = scaled_parameters(params, entry["parameter_scale"], where=where)
             models[agent_id] = build_from_parameters(
                 agent_id,
                 kind,
-                entry["parameters"],
+                params,
                 position_resolution=resolution,
                 disturbance_bound=bound,
                 name=name,
             )
+        elif "parameter_scale" in entry:
+            raise ConfigError(f"{where}.parameter_scale: only with 'parameters', not matrices")
         else:
             b_u = _require(entry, "B_u", where)
             models[agent_id] = AgentModel(
