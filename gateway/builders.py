@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import MISSING, dataclass, fields
 from typing import Any, ClassVar, Final
 
@@ -846,7 +846,7 @@ def paper_parameters(kind: str) -> dict[str, object]:
     ``parameter_scale`` to make a second actuator of the same kind that is not a bit-identical
     twin of the first (see :func:`scaled_parameters`).
     """
-    makers = {
+    makers: dict[str, Callable[[], ActuatorParameters]] = {
         "EMA": paper_parameters_ema,
         "EHSA": paper_parameters_ehsa,
         "EHA": paper_parameters_eha,

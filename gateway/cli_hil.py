@@ -55,6 +55,21 @@ def open_bus(args: argparse.Namespace) -> can.BusABC:
         ) from exc
 
 
+def hil_codec(system: SystemConfig) -> FrameCodec:
+    """The frame codec of the system's agents; refuses, before any design work, a system
+    whose agents the bus definition does not carry (e.g. ``six.yaml`` with the 3-agent DBC).
+    """
+    try:
+        return FrameCodec(agents=system.agent_ids)
+    except ConfigError as exc:
+        raise ConfigError(
+            f"the HIL rig needs a frame layout for each of the"
+            f" {len(system.agent_ids)} agents of this configuration: {exc}. The offline"
+            " commands (design, calibrate, simulate) do not use the bus and work for any"
+            " number of agents."
+        ) from exc
+
+
 def _signals(system: SystemConfig, scenario_path: Path | None) -> tuple[Any, Any]:
     scenario = load_scenario(scenario_path or preset_path(DEMO_SCENARIO))
     return scenario, scenario_signals(system, scenario)
@@ -65,8 +80,8 @@ def _signals(system: SystemConfig, scenario_path: Path | None) -> tuple[Any, Any
 
 def cmd_fcc(args: argparse.Namespace) -> int:
     system = load_system(args.config)
+    codec = hil_codec(system)
     _, signals = _signals(system, args.scenario)
-    codec = FrameCodec(agents=system.agent_ids)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     cycles = args.cycles or signals.cycles
     bus = open_bus(args)
@@ -85,8 +100,8 @@ def cmd_ecu(args: argparse.Namespace) -> int:
     system = load_system(args.config)
     if args.agent not in system.models:
         raise ConfigError(f"--agent: expected one of {list(system.agent_ids)}, got {args.agent}")
+    codec = hil_codec(system)
     _, signals = _signals(system, args.scenario)
-    codec = FrameCodec(agents=system.agent_ids)
     c = signals.column(args.agent)
     resume = None
     if args.resume:
@@ -151,7 +166,7 @@ def make_gateway(args: argparse.Namespace, system: SystemConfig, codec: FrameCod
 
 def cmd_gateway(args: argparse.Namespace) -> int:
     system = load_system(args.config)
-    codec = FrameCodec(agents=system.agent_ids)
+    codec = hil_codec(system)
     node = make_gateway(args, system, codec)
     bus = open_bus(args)
     try:
@@ -234,6 +249,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from gateway.cli import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, ensure_design, ensure_thresholds
 
     system = load_system(args.config)
+    hil_codec(system)
     scenario_path = args.scenario or preset_path(DEMO_SCENARIO)
     scenario = load_scenario(scenario_path)
     designs = ensure_design(system, args.design or DEFAULT_DESIGN)
@@ -386,10 +402,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from gateway.recording import GatewayRecorder
 
     system = load_system(args.config)
+    codec = hil_codec(system)
     scenario = load_scenario()
     designs = ensure_design(system, DEFAULT_DESIGN)
     thresholds = ensure_thresholds(system, designs, DEFAULT_THRESHOLDS, scenario)
-    codec = FrameCodec(agents=system.agent_ids)
     _, signals = _signals(system, None)
     cycles = min(args.cycles, signals.cycles)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])

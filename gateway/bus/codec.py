@@ -328,6 +328,42 @@ def default_dbc_path() -> Path:
 _SLOT_NAME = re.compile(r"(?:State_A|R)(\d+)$")
 
 
+def _missing_for_agents(db: cantools.database.can.Database, agents: Sequence[int]) -> list[str]:
+    """Every frame and signal the agents need that the database lacks, named for a message.
+
+    Checked before anything is compiled so that a system with more agents than the bus
+    definition carries is refused with the whole list, not with the first missing signal.
+    """
+    names = {m.name: m for m in db.messages}
+
+    def signals(name: str) -> set[str]:
+        return {sig.name for sig in names[name].signals} if name in names else set()
+
+    missing = []
+    command = signals("FCC_Command")
+    missing += [f"FCC_Command.'U{q}'" for q in agents if f"U{q}" not in command]
+    for q in agents:
+        missing += [
+            f"{kind}_{q}"
+            for kind in ("ECU_Position", "GW_Status", "GW_Residual")
+            if f"{kind}_{q}" not in names
+        ]
+    for q in agents:
+        status = f"GW_Status_{q}"
+        if status in names:
+            lacking = [f"State_A{j}" for j in agents if f"State_A{j}" not in signals(status)]
+            if lacking:
+                missing.append(f"{status}.{{{', '.join(lacking)}}}")
+        residual = f"GW_Residual_{q}"
+        if residual in names:
+            # as _compile_residual: a gateway monitors itself and at most all the others
+            needed = [f"R{n}" for n in range(1, len(agents) + 1)]
+            lacking = [name for name in needed if name not in signals(residual)]
+            if lacking:
+                missing.append(f"{residual}.{{{', '.join(lacking)}}}")
+    return missing
+
+
 class FrameCodec:
     """Encoder and decoder of the frames one node needs, compiled once from the DBC.
 
@@ -363,6 +399,12 @@ class FrameCodec:
             raise ConfigError(f"{self.path}: expected a CAN database, got {type(db).__name__}")
         self._db = db
         self.baudrate: int | None = db.buses[0].baudrate if db.buses else None
+        missing = _missing_for_agents(db, self.agents)
+        if missing:
+            raise ConfigError(
+                f"{self.path}: expected frames and signals for agents {list(self.agents)},"
+                f" got a bus definition without {', '.join(missing)}"
+            )
 
         layouts = [self._compile_command()]
         for q in self.agents:
