@@ -153,9 +153,12 @@ class GatewayNode:
                 )
                 self.alive = (self.alive + 1) % 16
             if report.cycle % self.residual_period == 0 and np.all(np.isfinite(report.residual)):
+                # Monitoring only: what does not fit the frame is not sent (the status frame
+                # carries every verdict).
+                shown = report.residual[: self.codec.residual_capacity(self.agent)]
                 out.append(
                     self.codec.encode_residual(
-                        self.agent, report.counter, [float(v) for v in report.residual[:3]]
+                        self.agent, report.counter, [float(v) for v in shown]
                     ).message
                 )
         return out

@@ -761,6 +761,10 @@ class FrameCodec:
                                 f" got {fault_mask:#08b}")
         return Encoded(self._pack(layout, [alive, cycle, *values, derived]), ())
 
+    def residual_capacity(self, agent: int) -> int:
+        """How many residual components ``GW_Residual_<agent>`` holds (``R1..Rn``)."""
+        return len(self._layout("residual", agent).slots)
+
     def encode_residual(self, agent: int, cycle: int, residuals: Sequence[float]) -> Encoded:
         """Encode ``GW_Residual_<agent>`` (monitoring only: no CRC, no alive counter).
 
