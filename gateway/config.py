@@ -144,7 +144,12 @@ def system_from_mapping(data: Any) -> SystemConfig:
             params = entry["parameters"]
             if params == "paper":
                 params = paper_parameters(kind)
-            if "parameter_scale" in entry and isinstance(params, Mapping):
+            elif not isinstance(params, Mapping):
+                raise ConfigError(
+                    f"{where}.parameters: expected a mapping of parameter names to numbers"
+                    f" or 'paper', got {params!r}"
+                )
+            if "parameter_scale" in entry:
                 params = scaled_parameters(params, entry["parameter_scale"], where=where)
             models[agent_id] = build_from_parameters(
                 agent_id,

@@ -126,6 +126,19 @@ def test_twins_differ_by_the_stated_tolerance_only(six: SystemConfig) -> None:
         np.testing.assert_array_equal(m[twin].B_u, m[nominal].B_u)
 
 
+def test_nominal_agents_reproduce_the_paper_preset(six: SystemConfig) -> None:
+    paper = load_system()  # the paper's printed matrices
+    for nominal, printed in ((1, 1), (2, 2), (4, 3)):
+        for name in ("A", "B_u", "B_d", "B_f", "C"):
+            np.testing.assert_allclose(
+                getattr(six.models[nominal], name),
+                getattr(paper.models[printed], name),
+                rtol=1e-9,
+                atol=1e-12,
+                err_msg=f"agent {nominal} {name}",
+            )
+
+
 def test_parameter_scale_errors_name_the_parameter() -> None:
     from gateway.config import system_from_mapping
 
@@ -140,6 +153,12 @@ def test_parameter_scale_errors_name_the_parameter() -> None:
     }
     with pytest.raises(ConfigError, match=r"agents\.1\.parameter_scale\.R: expected one of"):
         system_from_mapping({"frame_period": 0.001, "agents": [entry]})
+    entry["parameters"] = "papr"
+    with pytest.raises(
+        ConfigError, match=r"agents\.1\.parameters: expected a mapping .* or 'paper'"
+    ):
+        system_from_mapping({"frame_period": 0.001, "agents": [entry]})
+    entry["parameters"] = "paper"
     entry["parameter_scale"] = {"R_EM": -1.0}
     with pytest.raises(ConfigError, match=r"parameter_scale\.R_EM: expected a positive number"):
         system_from_mapping({"frame_period": 0.001, "agents": [entry]})
