@@ -475,7 +475,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from gateway.replay import Pacer, gateway_inputs, play_to_bus, replay
 
     system = load_system(args.config)
-    codec = FrameCodec(agents=system.agent_ids)
+    codec = hil_codec(system)
     source: Path = args.log_file
     audit = audit_for(source, codec.frame_ids)
     frames = read_log(source, audit)
