@@ -105,6 +105,8 @@ def cmd_ecu(args: argparse.Namespace) -> int:
         signals.d[:, 0, c],
         signals.f[:, 0, c],
         resume_commands=resume,
+        jam=signals.jam[:, 0, c],
+        sensor=signals.sensor[:, 0, c],
     )
     bus = open_bus(args)
     try:

@@ -210,7 +210,7 @@ def _paper(raw: Any) -> PaperParameters:
 # --- scenarios -------------------------------------------------------------------------------
 
 SCENARIO_KEYS = {"name", "description", "duration", "seed", "commands", "faults", "admissible"}
-FAULT_KEYS = {"agent", "kind", "onset", "size", "ramp_time", "end"}
+FAULT_KEYS = {"agent", "kind", "onset", "size", "ramp_time", "end", "frequency_hz"}
 
 
 def load_scenario(path: Path | str | None = None) -> Scenario:
@@ -252,6 +252,7 @@ def scenario_from_mapping(data: Any) -> Scenario:
                 size=_number(_require(entry, "size", where), f"{where}.size"),
                 ramp_time=_number(entry.get("ramp_time", 1.0), f"{where}.ramp_time"),
                 end=None if end is None else _number(end, f"{where}.end"),
+                frequency_hz=_number(entry.get("frequency_hz", 1.0), f"{where}.frequency_hz"),
             )
         )
     commands: dict[int, tuple[Sinusoid, ...]] = {}

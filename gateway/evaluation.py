@@ -62,7 +62,7 @@ def evaluate(result: SimulationResult, thresholds: Thresholds, scenario: Scenari
         result.signals.t,
         alarm_series(result, thresholds),
         result.members,
-        np.abs(result.signals.f) > 0,
+        result.signals.faulty,
         result.signals.agent_ids,
         scenario.fault_onsets(),
     )

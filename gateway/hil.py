@@ -75,6 +75,8 @@ def build_and_run(
             signals.d[:, 0, c],
             signals.f[:, 0, c],
             (ecu_faults or {}).get(j),
+            jam=signals.jam[:, 0, c],
+            sensor=signals.sensor[:, 0, c],
         )
         for c, j in enumerate(system.agent_ids)
     }

@@ -9,9 +9,25 @@ command of cycle k until the next one; the discretised models assume the same).
   ``disturbance_bandwidth_hz``, scaled to a standard deviation of a third of the agent's
   bound and clipped to ``±bound`` (the admissible set of equation (41) is ``|d_j| ≤ bound``).
   The paper shows its disturbances only as figures (Fig. 4); this shape is our choice.
-* Faults ``f_j`` (additive on the command, ``B_f = B_u``): ``step`` (bias of ``size`` from
-  ``onset``) and ``ramp`` (from 0 at ``onset`` to ``size`` after ``ramp_time``, then held),
-  optionally ending at ``end``.
+* Faults: the library of :class:`FaultSpec` kinds, each active on ``onset <= t < end``
+  (``end`` optional: to the end of the run). With ``t0 = onset``, ``b = size``:
+
+  ==========================  ==============================================================
+  ``step`` (bias)             ``f(t) = b`` (additive on the command, ``B_f = B_u``)
+  ``ramp`` (drift)            ``f(t) = b · min((t - t0) / ramp_time, 1)``
+  ``oscillation``             ``f(t) = b · sin(2π frequency_hz (t - t0))`` (oscillatory failure)
+  ``loss_of_effectiveness``   ``u_applied = (1 - b) u``, i.e. additive ``f(t) = -b · u(t)``;
+                              ``size`` is the *lost* fraction ``b = 1 - g`` in (0, 1], so a
+                              bigger size is a bigger fault, as for the other kinds
+  ``jam`` (lock-in-place)     ``x[k+1] = x[k]``: the actuator's state (and so its position) is
+                              frozen from the onset; not additive, ``size`` is not used
+  ``sensor_bias``             ``y_bus = y + b``: only the measured position the bus carries, not
+                              the plant (applied after the plant, before quantisation)
+  ==========================  ==============================================================
+
+  Additive kinds go into ``Signals.f``, ``jam`` into the mask ``Signals.jam`` and
+  ``sensor_bias`` into ``Signals.sensor``; the ECU simulation and the offline simulation
+  apply all three the same way.
 """
 
 from __future__ import annotations
@@ -21,12 +37,21 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gateway.errors import ConfigError
 from gateway.models import FloatArray
 
-FaultKind = Literal["step", "ramp"]
-FAULT_KINDS: tuple[FaultKind, ...] = ("step", "ramp")
+FaultKind = Literal["step", "ramp", "oscillation", "loss_of_effectiveness", "jam", "sensor_bias"]
+FAULT_KINDS: tuple[FaultKind, ...] = (
+    "step",
+    "ramp",
+    "oscillation",
+    "loss_of_effectiveness",
+    "jam",
+    "sensor_bias",
+)
+ADDITIVE_KINDS: tuple[FaultKind, ...] = ("step", "ramp", "oscillation", "loss_of_effectiveness")
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,7 +63,11 @@ class Sinusoid:
 
 @dataclass(frozen=True, slots=True)
 class FaultSpec:
-    """One fault: ``f_agent(t)`` of the given shape."""
+    """One fault of agent ``agent``, of kind ``kind`` (equations in the module docstring).
+
+    Active on ``onset <= t < end`` (``end=None``: to the end of the run). ``frequency_hz`` is
+    used by ``oscillation`` only, ``ramp_time`` by ``ramp`` only.
+    """
 
     agent: int
     kind: FaultKind
@@ -46,6 +75,7 @@ class FaultSpec:
     size: float
     ramp_time: float = 1.0
     end: float | None = None
+    frequency_hz: float = 1.0
 
     def __post_init__(self) -> None:
         where = f"faults.agent {self.agent}"
@@ -59,20 +89,63 @@ class FaultSpec:
             raise ConfigError(
                 f"{where}.ramp_time: expected a positive time, got {self.ramp_time!r}"
             )
+        if not self.frequency_hz > 0:
+            raise ConfigError(
+                f"{where}.frequency_hz: expected a positive frequency, got {self.frequency_hz!r}"
+            )
+        if self.kind == "loss_of_effectiveness" and not 0 < self.size <= 1:
+            raise ConfigError(
+                f"{where}.size: expected the lost fraction of effectiveness 1 - g in (0, 1]"
+                f" for loss_of_effectiveness, got {self.size!r}"
+            )
         if self.end is not None and self.end <= self.onset:
             raise ConfigError(
                 f"{where}.end: expected a time after the onset {self.onset} s, got {self.end!r}"
             )
 
-    def signal(self, t: FloatArray) -> FloatArray:
+    def active(self, t: FloatArray) -> NDArray[np.bool_]:
+        """Where the fault is present: ``onset <= t < end``."""
         active = t >= self.onset
         if self.end is not None:
             active &= t < self.end
+        return np.asarray(active)
+
+    def signal(self, t: FloatArray, u: FloatArray | None = None) -> FloatArray:
+        """The additive fault ``f(t)`` (zero for ``jam`` and ``sensor_bias``).
+
+        ``u`` (same shape as ``t``, or ``(cycles, runs)``) is the command; only
+        ``loss_of_effectiveness`` needs it.
+        """
+        active = self.active(t)
+        tau = t - self.onset
         if self.kind == "step":
             shape = np.ones_like(t)
+        elif self.kind == "ramp":
+            shape = np.clip(tau / self.ramp_time, 0.0, 1.0)
+        elif self.kind == "oscillation":
+            shape = np.sin(2 * np.pi * self.frequency_hz * tau)
+        elif self.kind == "loss_of_effectiveness":
+            if u is None:
+                raise ConfigError(
+                    f"faults.agent {self.agent}: loss_of_effectiveness needs the command u"
+                )
+            mask = active.reshape(active.shape + (1,) * (u.ndim - 1))
+            return np.asarray(np.where(mask, -self.size * u, 0.0), dtype=np.float64)
         else:
-            shape = np.clip((t - self.onset) / self.ramp_time, 0.0, 1.0)
+            shape = np.zeros_like(t)
         return np.where(active, self.size * shape, 0.0)
+
+    def sensor_offset(self, t: FloatArray) -> FloatArray:
+        """``y_bus - y`` of a ``sensor_bias`` fault (zero for the other kinds)."""
+        if self.kind != "sensor_bias":
+            return np.zeros_like(t)
+        return np.where(self.active(t), self.size, 0.0)
+
+    def jammed(self, t: FloatArray) -> NDArray[np.bool_]:
+        """Cycles on which a ``jam`` fault holds the actuator's state."""
+        if self.kind != "jam":
+            return np.zeros(t.shape, dtype=bool)
+        return self.active(t)
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,7 +219,12 @@ class Scenario:
 
 @dataclass(frozen=True, slots=True)
 class Signals:
-    """Sampled inputs of a batch of runs: arrays of shape ``(cycles, runs, agents)``."""
+    """Sampled inputs of a batch of runs: arrays of shape ``(cycles, runs, agents)``.
+
+    ``f`` is the additive fault on the command, ``jam`` where the actuator's state is held
+    (``x[k+1] = x[k]``), ``sensor`` the offset added to the measured position
+    (``y_bus = y + sensor``). ``jam`` and ``sensor`` default to none.
+    """
 
     t: FloatArray
     agent_ids: tuple[int, ...]
@@ -154,6 +232,26 @@ class Signals:
     d: FloatArray
     f: FloatArray
     seeds: tuple[int, ...]
+    jam: NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0, 0), dtype=bool))
+    sensor: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)))
+
+    def __post_init__(self) -> None:
+        shape = self.u.shape
+        for name, empty in (("jam", np.zeros(shape, dtype=bool)), ("sensor", np.zeros(shape))):
+            value = getattr(self, name)
+            if value.size == 0 and value.shape != shape:
+                value = empty
+                value.setflags(write=False)
+                object.__setattr__(self, name, value)
+            elif value.shape != shape:
+                raise ConfigError(
+                    f"signals.{name}: expected shape {shape} like u, got {value.shape}"
+                )
+
+    @property
+    def faulty(self) -> NDArray[np.bool_]:
+        """Where any fault is present, ``(cycles, runs, agents)``."""
+        return np.asarray((np.abs(self.f) > 0) | self.jam | (self.sensor != 0))
 
     @property
     def cycles(self) -> int:
@@ -231,6 +329,7 @@ def generate(
     t: FloatArray = np.arange(cycles, dtype=np.float64) * dt
     shape = (cycles, len(seeds), len(ids))
     u, d, f = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    jam, sensor = np.zeros(shape, dtype=bool), np.zeros(shape)
     for r, seed in enumerate(seeds):
         for c, j in enumerate(ids):
             rng = np.random.default_rng([seed, j])
@@ -240,7 +339,22 @@ def generate(
             )
     if with_faults:
         for fault in scenario.faults:
-            f[:, :, ids.index(fault.agent)] += fault.signal(t)[:, None]
-    for a in (t, u, d, f):
+            c = ids.index(fault.agent)
+            if fault.kind == "loss_of_effectiveness":
+                f[:, :, c] += fault.signal(t, u[:, :, c])
+            else:
+                f[:, :, c] += fault.signal(t)[:, None]
+            jam[:, :, c] |= fault.jammed(t)[:, None]
+            sensor[:, :, c] += fault.sensor_offset(t)[:, None]
+    for a in (t, u, d, f, jam, sensor):
         a.setflags(write=False)
-    return Signals(t=t, agent_ids=ids, u=u, d=d, f=f, seeds=tuple(int(s) for s in seeds))
+    return Signals(
+        t=t,
+        agent_ids=ids,
+        u=u,
+        d=d,
+        f=f,
+        seeds=tuple(int(s) for s in seeds),
+        jam=jam,
+        sensor=sensor,
+    )

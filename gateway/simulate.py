@@ -55,8 +55,11 @@ def simulate(
     every = max(cycles // 100, 1)
     for k in range(cycles):
         for c, j in enumerate(ids):
-            y = plants[j].step(signals.u[k, :, c], signals.d[k, :, c], signals.f[k, :, c])
-            y_bus, sat = plants[j].quantise(y)
+            y = plants[j].step(
+                signals.u[k, :, c], signals.d[k, :, c], signals.f[k, :, c], signals.jam[k, :, c]
+            )
+            # A sensor bias is on the measurement only: after the plant, before quantisation.
+            y_bus, sat = plants[j].quantise(y + signals.sensor[k, :, c])
             positions[k, :, c] = y_bus
             saturated += int(sat.sum())
         for i, filt in filters.items():

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import can
 import numpy as np
+from numpy.typing import NDArray
 
 from gateway.bus.codec import CommandFrame, EcuStatus, FrameCodec
 from gateway.errors import FrameError
@@ -70,6 +71,8 @@ class EcuNode:
         fault: FloatArray,
         faults: EcuFaults | None = None,
         resume_commands: FloatArray | None = None,
+        jam: NDArray[np.bool_] | None = None,
+        sensor: FloatArray | None = None,
     ) -> None:
         self.codec = codec
         # A restarted ECU process: the actuator kept moving while its software was down. With
@@ -80,6 +83,9 @@ class EcuNode:
         self.plant = ActuatorPlant(model, dt, runs=1)
         self.disturbance = np.asarray(disturbance, dtype=np.float64)
         self.fault = np.asarray(fault, dtype=np.float64)
+        # Lock-in-place (state held) and position-sensor offset per cycle; none by default.
+        self.jam = np.zeros(self.fault.shape, bool) if jam is None else np.asarray(jam, bool)
+        self.sensor = np.zeros(self.fault.shape) if sensor is None else np.asarray(sensor, float)
         self.injected = faults or EcuFaults()
         self.alive = 0
         self.cycle: int | None = None
@@ -114,11 +120,15 @@ class EcuNode:
                     self.resume_commands[past : past + 1],
                     self.disturbance[past : past + 1],
                     self.fault[past : past + 1],
+                    self.jam[past : past + 1],
                 )
         self.cycle = cycle
         k = min(cycle, self.disturbance.shape[0] - 1)
         u = frame.commands[self.agent]
-        y = self.plant.step(np.array([u]), self.disturbance[k : k + 1], self.fault[k : k + 1])
+        y = self.plant.step(
+            np.array([u]), self.disturbance[k : k + 1], self.fault[k : k + 1], self.jam[k : k + 1]
+        )
+        y = y + self.sensor[k : k + 1]  # sensor bias: the measurement only, not the plant
         if cycle in self.injected.silent:
             return []
         alive = self.alive

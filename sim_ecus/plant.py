@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gateway.lti import DiscreteAgent, discretize
 from gateway.models import AgentModel, FloatArray
@@ -12,6 +13,9 @@ POSITION_BITS = 32
 
 class ActuatorPlant:
     """``x[k+1] = A x[k] + B_u u[k] + B_d d[k] + B_f f[k]``; position quantised to its LSB.
+
+    A jammed actuator (lock-in-place fault) holds its state: ``x[k+1] = x[k]`` on the cycles
+    where ``jam`` is true, so its position stays where it was at the onset.
 
     On the command of cycle ``k`` the ECU samples its position ``y[k] = C x[k]`` (that is what
     the position frame of cycle ``k`` carries), then applies the command for one period: the
@@ -29,11 +33,23 @@ class ActuatorPlant:
         self._a_t = np.ascontiguousarray(d.A.T)
         self._b = np.ascontiguousarray(np.hstack([d.B_u, d.B_d, d.B_f]).T)
 
-    def step(self, u: FloatArray, d: FloatArray, f: FloatArray) -> FloatArray:
-        """Sample the true position ``y[k]``, then advance one period with inputs ``(runs,)``."""
+    def step(
+        self,
+        u: FloatArray,
+        d: FloatArray,
+        f: FloatArray,
+        jam: NDArray[np.bool_] | None = None,
+    ) -> FloatArray:
+        """Sample the true position ``y[k]``, then advance one period with inputs ``(runs,)``.
+
+        Runs where ``jam`` is true keep their state (lock-in-place).
+        """
         y = np.asarray(self.x @ self.discrete.C[0], dtype=np.float64)
         inputs = np.stack([u, d, f], axis=-1)
-        self.x = self.x @ self._a_t + inputs @ self._b
+        x_next = self.x @ self._a_t + inputs @ self._b
+        if jam is not None and bool(np.any(jam)):
+            x_next = np.where(np.asarray(jam)[:, None], self.x, x_next)
+        self.x = x_next
         return y
 
     def quantise(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
