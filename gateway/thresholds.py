@@ -78,6 +78,20 @@ class Thresholds:
         object.__setattr__(self, "gateways", dict(self.gateways))
 
 
+def band(
+    window: FloatArray, margin: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Equation (41) widened: ``sup + margin·h``, ``inf - margin·h`` per last-axis component.
+
+    ``window`` is ``(cycles, runs, m)`` of fault-free residuals after the warm-up; ``h`` is the
+    larger of ``|sup|`` and ``|inf|``. Returns ``(upper, lower, sup, inf)``.
+    """
+    sup = window.max(axis=(0, 1))
+    inf = window.min(axis=(0, 1))
+    half = np.maximum(np.maximum(np.abs(sup), np.abs(inf)), np.finfo(float).tiny)
+    return sup + margin * half, inf - margin * half, sup, inf
+
+
 def calibrate(
     result: SimulationResult,
     designs: Mapping[int, FilterDesign],
@@ -100,15 +114,12 @@ def calibrate(
         )
     gateways: dict[int, GatewayThresholds] = {}
     for i, r in result.residuals.items():
-        window = r[start:]
-        sup = window.max(axis=(0, 1))
-        inf = window.min(axis=(0, 1))
-        half = np.maximum(np.maximum(np.abs(sup), np.abs(inf)), np.finfo(float).tiny)
+        upper, lower, sup, inf = band(r[start:], margin)
         gateways[i] = GatewayThresholds(
             agent_id=i,
             members=result.members[i],
-            upper=sup + margin * half,
-            lower=inf - margin * half,
+            upper=upper,
+            lower=lower,
             observed_sup=sup,
             observed_inf=inf,
             design_fingerprint=design_fingerprint(designs[i]),
