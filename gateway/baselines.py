@@ -68,7 +68,8 @@ class Record:
 class Detector(Protocol):
     """A diagnosis method: residuals per monitored agent, ``(cycles, runs, agents)``."""
 
-    name: MethodName
+    @property
+    def name(self) -> MethodName: ...
 
     def residuals(self, record: Record) -> FloatArray: ...
 

@@ -6,6 +6,7 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   sweep      Theorem 1 feasibility over a grid of α and φ (the paper's Tables 1-2)
   calibrate  thresholds (41) from fault-free Monte Carlo runs
   simulate   the paper's scenario offline: detection table, PNG figures, Rerun recording
+  evaluate   a diagnosis quality campaign: methods side by side, Markdown report, PNGs
   fcc        simulated flight-control computer (sends the commands: the loop's SYNC)
   ecu        simulated actuator ECU (answers each command with its position)
   gateway    the diagnostic gateway of one agent (fault-status frames, recording)
@@ -27,7 +28,7 @@ import numpy as np
 
 from gateway import __version__
 from gateway.artifacts import load_designs, load_thresholds, save_designs, save_thresholds
-from gateway.config import load_scenario, load_system
+from gateway.config import load_campaign, load_scenario, load_system, resolve_system
 from gateway.decision import Persistence
 from gateway.errors import ConfigError, GatewayError, SynthesisError
 from gateway.evaluation import Outcome, alarm_series, evaluate
@@ -492,6 +493,57 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- evaluate ----------------------------------------------------------------------------------
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from concurrent.futures import Executor, ProcessPoolExecutor  # noqa: PLC0415
+
+    from gateway.campaign_run import run_campaign  # noqa: PLC0415
+    from gateway.report import main_table, write_report  # noqa: PLC0415
+
+    campaign = load_campaign(args.campaign)
+    system = load_system(resolve_system(campaign, args.campaign))
+    out = args.out or Path("runs") / f"campaign-{campaign.name}"
+    progress = ProgressLine(f"evaluate {campaign.name}")
+    started = time.perf_counter()
+    client = None
+    executor: Executor
+    if args.scheduler:
+        try:
+            from distributed import Client  # noqa: PLC0415 (optional extra)
+        except ImportError as exc:
+            raise ConfigError("--scheduler: needs Dask (pip install 'hil-fdi[dask]')") from exc
+        client = Client(args.scheduler)
+        executor = client.get_executor()
+    else:
+        executor = ProcessPoolExecutor(max_workers=args.workers)
+    try:
+        run = run_campaign(
+            campaign,
+            system,
+            out,
+            executor,
+            progress=progress.update,
+            note=progress.message,
+        )
+    finally:
+        executor.shutdown(wait=True)
+        if client is not None:
+            client.close()
+    progress.close()
+    elapsed = time.perf_counter() - started
+    report, summary = write_report(campaign, system.agent_ids, run, out, elapsed)
+    print(main_table(campaign, summary))
+    for n in run.notes:
+        print(f"note: {n}")
+    print(
+        f"\n{run.executed} units run, {run.reused} reused from {out / 'units'},"
+        f" {elapsed:.0f} s; report: {report}"
+    )
+    return 0
+
+
 # --- parser ------------------------------------------------------------------------------------
 
 
@@ -672,6 +724,35 @@ def build_parser() -> argparse.ArgumentParser:
         help="where figures and the recording go (default runs/<time>-simulate)",
     )
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="run a diagnosis quality campaign and write its report",
+        description="Run a campaign file (fault kinds x sizes x seeds, every method on the"
+        " same runs): in parallel on the local cores, or on a Dask cluster with --scheduler."
+        " Finished work units are kept in OUT/units and not run again when the campaign is"
+        " restarted. Writes OUT/report.md, OUT/summary.json and PNG figures.",
+    )
+    p.add_argument("campaign", type=Path, help="campaign YAML (e.g. campaigns/three.yaml)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output directory (default runs/campaign-<name>; reused to resume)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes (default: one per core)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler address (e.g. tcp://127.0.0.1:8786): run the units there",
+    )
+    p.set_defaults(func=cmd_evaluate)
 
     from gateway.cli_hil import add_parsers  # noqa: PLC0415 (cli_hil imports this module)
 

@@ -12,10 +12,13 @@ from typing import Any
 
 import yaml
 
+from gateway.baselines import METHODS
 from gateway.builders import build_from_parameters
+from gateway.campaign import Campaign, FaultFamily, SeedSet
+from gateway.decision import Persistence
 from gateway.errors import ConfigError
 from gateway.models import ACTUATOR_KINDS, AgentModel
-from gateway.scenario import AdmissibleSet, FaultSpec, Scenario, Sinusoid
+from gateway.scenario import FAULT_KINDS, AdmissibleSet, FaultSpec, Scenario, Sinusoid
 from gateway.system import PaperParameters, SystemConfig
 from gateway.topology import Topology
 
@@ -314,4 +317,168 @@ def scenario_from_mapping(data: Any) -> Scenario:
         admissible=admissible,
         seed=seed,
         description=str(data.get("description", "")),
+    )
+
+
+CAMPAIGN_KEYS = {
+    "name",
+    "description",
+    "system",
+    "duration",
+    "onset",
+    "fault_duration",
+    "warmup",
+    "margin",
+    "persistence",
+    "seeds",
+    "faults",
+    "agents",
+    "methods",
+    "paper",
+}
+FAMILY_KEYS = {"kind", "sizes", "ramp_time", "frequency_hz"}
+SEED_KEYS = {"first", "count", "duration"}
+
+
+# --- campaigns ------------------------------------------------------------------------------------
+
+
+def _int(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{where}: expected an integer, got {value!r}")
+    return value
+
+
+def _mapping(value: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+    return value
+
+
+def _keys(data: Mapping[str, Any], known: set[str], where: str) -> None:
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown fields {unknown}; known: {sorted(known)}")
+
+
+def _seed_set(raw: Any, where: str, default_duration: float) -> SeedSet:
+    data = _mapping(raw, where)
+    _keys(data, SEED_KEYS, where)
+    for key in ("first", "count"):
+        if key not in data:
+            raise ConfigError(f"{where}: missing required field '{key}'")
+    count = _int(data["count"], f"{where}.count")
+    if count < 1:
+        raise ConfigError(f"{where}.count: expected at least 1 seed, got {count}")
+    duration = _number(data.get("duration", default_duration), f"{where}.duration")
+    if not duration > 0:
+        raise ConfigError(f"{where}.duration: expected a positive time in s, got {duration!r}")
+    return SeedSet(_int(data["first"], f"{where}.first"), count, duration)
+
+
+def _family(raw: Any, where: str) -> FaultFamily:
+    data = _mapping(raw, where)
+    _keys(data, FAMILY_KEYS, where)
+    kind = data.get("kind")
+    if kind not in FAULT_KINDS:
+        raise ConfigError(f"{where}.kind: expected one of {list(FAULT_KINDS)}, got {kind!r}")
+    sizes_raw = data.get("sizes")
+    if not isinstance(sizes_raw, list) or not sizes_raw:
+        raise ConfigError(f"{where}.sizes: expected a non-empty list of sizes, got {sizes_raw!r}")
+    sizes = tuple(_number(s, f"{where}.sizes[{n}]") for n, s in enumerate(sizes_raw))
+    if len(set(sizes)) != len(sizes):
+        raise ConfigError(f"{where}.sizes: expected distinct sizes, got {list(sizes)}")
+    return FaultFamily(
+        kind=kind,
+        sizes=sizes,
+        ramp_time=_number(data.get("ramp_time", 1.0), f"{where}.ramp_time"),
+        frequency_hz=_number(data.get("frequency_hz", 1.0), f"{where}.frequency_hz"),
+    )
+
+
+def load_campaign(path: Path | str) -> Campaign:
+    """Load a campaign file (``hil-fdi evaluate CAMPAIGN.yaml``)."""
+    source = Path(path)
+    try:
+        return campaign_from_mapping(read_yaml(source))
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
+
+
+def resolve_system(campaign: Campaign, campaign_path: Path | str | None) -> Path:
+    """The campaign's ``system:``: a file relative to the campaign file, or a preset name."""
+    name = campaign.system
+    if campaign_path is not None:
+        near = Path(campaign_path).parent / name
+        if near.is_file():
+            return near
+    for candidate in (preset_path(name), preset_path(name + ".yaml")):
+        if candidate.is_file():
+            return candidate
+    if Path(name).is_file():
+        return Path(name)
+    raise ConfigError(
+        f"system: expected a preset name (e.g. 'paper') or a file next to the campaign,"
+        f" got {name!r}"
+    )
+
+
+def campaign_from_mapping(data: Any) -> Campaign:
+    """Validate a parsed campaign file."""
+    top = _mapping(data, "campaign")
+    _keys(top, CAMPAIGN_KEYS, "campaign")
+    for key in ("system", "duration", "onset", "seeds", "faults"):
+        if key not in top:
+            raise ConfigError(f"campaign: missing required field '{key}'")
+    duration = _number(top["duration"], "duration")
+    seeds = _mapping(top["seeds"], "seeds")
+    _keys(seeds, {"faults", "calibration", "validation"}, "seeds")
+    for key in ("faults", "calibration", "validation"):
+        if key not in seeds:
+            raise ConfigError(f"seeds: missing required field '{key}'")
+    faults_raw = top["faults"]
+    if not isinstance(faults_raw, list):
+        raise ConfigError(f"faults: expected a list of fault families, got {faults_raw!r}")
+    methods_raw = top.get("methods", list(METHODS))
+    if not isinstance(methods_raw, list) or not methods_raw:
+        raise ConfigError(f"methods: expected a list out of {list(METHODS)}, got {methods_raw!r}")
+    for m in methods_raw:
+        if m not in METHODS:
+            raise ConfigError(f"methods: expected names out of {list(METHODS)}, got {m!r}")
+    agents_raw = top.get("agents")
+    agents: tuple[int, ...] | None = None
+    if agents_raw is not None:
+        if not isinstance(agents_raw, list):
+            raise ConfigError(f"agents: expected a list of agent ids, got {agents_raw!r}")
+        agents = tuple(_int(a, f"agents[{n}]") for n, a in enumerate(agents_raw))
+    persistence_raw = str(top.get("persistence", "3/5"))
+    try:
+        k, n = (int(v) for v in persistence_raw.split("/"))
+    except ValueError as exc:
+        raise ConfigError(
+            f"persistence: expected K/N such as 3/5, got {persistence_raw!r}"
+        ) from exc
+    paper = _mapping(top.get("paper", {}), "paper")
+    _keys(paper, {"alpha", "phi"}, "paper")
+    fault_duration = top.get("fault_duration")
+    return Campaign(
+        name=str(top.get("name", "campaign")),
+        description=str(top.get("description", "")),
+        system=str(top["system"]),
+        duration=duration,
+        onset=_number(top["onset"], "onset"),
+        fault_duration=None
+        if fault_duration is None
+        else _number(fault_duration, "fault_duration"),
+        warmup=_number(top.get("warmup", 1.0), "warmup"),
+        margin=_number(top.get("margin", 0.25), "margin"),
+        persistence=Persistence(k, n),
+        faults=tuple(_family(f, f"faults[{n}]") for n, f in enumerate(faults_raw)),
+        fault_seeds=_seed_set(seeds["faults"], "seeds.faults", duration),
+        calibration=_seed_set(seeds["calibration"], "seeds.calibration", duration),
+        validation=_seed_set(seeds["validation"], "seeds.validation", duration),
+        methods=tuple(methods_raw),
+        agents=agents,
+        paper_alpha=_number(paper.get("alpha", 0.01), "paper.alpha"),
+        paper_phi=_number(paper.get("phi", 5e6), "paper.phi"),
     )

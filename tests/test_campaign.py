@@ -1,0 +1,184 @@
+"""The evaluation campaign: parsing, resume, the Dask path and the CLI."""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gateway.artifacts import save_designs
+from gateway.campaign import Campaign, calibration_unit, work_units
+from gateway.campaign_run import run_campaign
+from gateway.cli import main
+from gateway.config import campaign_from_mapping, load_campaign, resolve_system
+from gateway.errors import ConfigError
+from gateway.report import write_report
+from gateway.synthesis.design import FilterDesign
+from gateway.system import SystemConfig
+
+REPO = Path(__file__).resolve().parents[1]
+
+TINY: dict[str, Any] = {
+    "name": "tiny",
+    "system": "paper",
+    "duration": 1.5,
+    "onset": 0.8,
+    "warmup": 0.3,
+    "seeds": {
+        "faults": {"first": 1, "count": 2},
+        "calibration": {"first": 1000, "count": 2},
+        "validation": {"first": 5000, "count": 2},
+    },
+    "methods": ["discrete", "bit", "kalman"],
+    "agents": [1, 3],
+    "faults": [
+        {"kind": "step", "sizes": [0.1]},
+        {"kind": "jam", "sizes": [1]},
+    ],
+}
+
+
+def _tiny() -> Campaign:
+    return campaign_from_mapping(TINY)
+
+
+def _prepared(tmp: Path, system: SystemConfig, designs: dict[int, FilterDesign]) -> Path:
+    """An output directory holding the session's design (so no test redesigns)."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    save_designs(tmp / "design_discrete.json", designs, system)
+    return tmp
+
+
+def test_shipped_campaigns_parse_and_meet_the_grid(system: SystemConfig) -> None:
+    for name in ("three", "six"):
+        c = load_campaign(REPO / "campaigns" / f"{name}.yaml")
+        sized = [f for f in c.faults if len(f.sizes) >= 4]
+        assert len(sized) >= 5 and c.fault_seeds.count >= 20
+        assert {"discrete", "paper", "bit", "kalman"} <= set(c.methods)
+    three = load_campaign(REPO / "campaigns" / "three.yaml")
+    assert resolve_system(three, REPO / "campaigns" / "three.yaml").name == "paper.yaml"
+    units = work_units(three, system)
+    assert len([u for u in units if u.kind == "fault"]) == 21 * 3
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"duration": None}, "missing required field 'duration'"),
+        ({"faults": [{"kind": "spike", "sizes": [1]}]}, r"faults\[0\]\.kind: expected one of"),
+        ({"faults": [{"kind": "step", "sizes": []}]}, "non-empty list"),
+        ({"methods": ["discrete", "svm"]}, "methods: expected names out of"),
+        ({"onset": 5.0}, "onset: expected warmup <= onset < duration"),
+        ({"colour": "red"}, r"unknown fields \['colour'\]"),
+        (
+            {"seeds": {**TINY["seeds"], "validation": {"first": 1001, "count": 2}}},
+            r"seeds not used by the calibration, got \[1001\]",
+        ),
+    ],
+)
+def test_bad_campaigns_say_what_was_expected(change: dict[str, Any], message: str) -> None:
+    data = {**TINY, **change}
+    data = {k: v for k, v in data.items() if v is not None}
+    with pytest.raises(ConfigError, match=message):
+        campaign_from_mapping(data)
+
+
+def test_unknown_system_is_refused(tmp_path: Path) -> None:
+    c = campaign_from_mapping({**TINY, "system": "nine"})
+    with pytest.raises(ConfigError, match="expected a preset name"):
+        resolve_system(c, tmp_path / "c.yaml")
+
+
+def test_interrupted_campaign_resumes_without_redoing_units(
+    tmp_path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
+) -> None:
+    campaign = _tiny()
+    out = _prepared(tmp_path / "out", system, designs)
+    total = 1 + len(work_units(campaign, system))
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        first = run_campaign(campaign, system, out, pool, limit=2)
+        assert (first.executed, first.reused, first.complete) == (2, 0, False)
+        assert len(list((out / "units").glob("*.json"))) == 2
+        second = run_campaign(campaign, system, out, pool)
+        assert (second.executed, second.reused, second.complete) == (total - 2, 2, True)
+        # Losing one unit's file redoes that unit only.
+        victim = sorted((out / "units").glob("*.json"))[-1]
+        victim.unlink()
+        third = run_campaign(campaign, system, out, pool)
+        assert (third.executed, third.reused) == (1, total - 1)
+    assert third.results == second.results
+    report, summary = write_report(campaign, system.agent_ids, third, out)
+    text = report.read_text(encoding="utf-8")
+    assert "## Main table" in text and "| kalman | jam |" in text
+    for png in ("detection_vs_size.png", "delays.png", "confusion.png"):
+        assert (out / png).stat().st_size > 1000
+    # A 0.1 step and a jam are found by the deployed filter on every run.
+    assert summary["methods"]["discrete"]["kinds"]["step"]["sizes"]["0.1"]["detection_rate"] == 1
+    assert summary["methods"]["discrete"]["kinds"]["jam"]["all"]["detection_rate"] == 1
+    assert calibration_unit(campaign).kind == "calibration"
+
+
+@pytest.fixture(scope="session")
+def dask_offload() -> Any:
+    """distributed's process-wide offload pool (thread ``Dask-Offload_0``), started once.
+
+    It is a module-level executor that lives as long as the process, by distributed's design;
+    starting it before a test keeps the leak check meaningful for everything else (the
+    cluster's own threads and worker processes must still be gone after the test).
+    """
+    distributed = pytest.importorskip("distributed")
+    import asyncio
+
+    from distributed.utils import offload
+
+    asyncio.run(offload(lambda: None))
+    # Worker processes are spawned: multiprocessing's resource tracker (one helper process
+    # per interpreter, by design) starts with the first; start it here for the same reason.
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    return distributed
+
+
+def test_dask_local_cluster_gives_the_same_numbers(
+    tmp_path: Path, system: SystemConfig, designs: dict[int, FilterDesign], dask_offload: Any
+) -> None:
+    distributed = dask_offload
+    campaign = _tiny()
+    local_out = _prepared(tmp_path / "local", system, designs)
+    dask_out = _prepared(tmp_path / "dask", system, designs)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        local = run_campaign(campaign, system, local_out, pool)
+    with (
+        distributed.LocalCluster(
+            n_workers=1,
+            threads_per_worker=2,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        on_dask = run_campaign(campaign, system, dask_out, client.get_executor())
+    assert on_dask.executed == local.executed
+    _, a = write_report(campaign, system.agent_ids, local, local_out)
+    _, b = write_report(campaign, system.agent_ids, on_dask, dask_out)
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def test_evaluate_help(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "--scheduler" in out and "resum" in out
+
+
+def test_evaluate_bad_campaign_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nsystem: paper\nduration: 2\n", encoding="utf-8")
+    assert main(["evaluate", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "missing required field 'onset'" in capsys.readouterr().err
