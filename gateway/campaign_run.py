@@ -10,6 +10,7 @@ skips the units whose file is there.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Executor, Future, as_completed
@@ -275,16 +276,7 @@ def run_campaign(
         m: Bands(np.array(v["upper"]), np.array(v["lower"]))
         for m, v in calibration["methods"].items()
     }
-    ctx = UnitContext(
-        system=system,
-        methods=methods,
-        discrete=discrete,
-        paper=paper,
-        warmup=campaign.warmup,
-        margin=campaign.margin,
-        persistence=campaign.persistence,
-        bands=bands,
-    )
+    ctx = dataclasses.replace(ctx, bands=bands)
     left = None if limit is None else max(limit - ran, 0)
     results, ran2, reused2, complete2 = _execute(
         work_units(campaign, system), ctx, executor, unit_dir, show, left

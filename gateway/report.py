@@ -48,6 +48,7 @@ def _cell(rows: Sequence[RunOutcome]) -> dict[str, Any]:
         "mean_delay": mean,
         "p95_delay": p95,
         "isolation": isolation_accuracy(rows),
+        "isolation_of_detected": isolation_accuracy([r for r in rows if r.detected_at is not None]),
     }
 
 
@@ -153,6 +154,7 @@ def main_table(campaign: Campaign, summary: Mapping[str, Any]) -> str:
         "FA/h (95 % bound)",
         "p95 delay s",
         "isolation",
+        "isolation of detected",
     ]
     rows = []
     for m, ms in summary["methods"].items():
@@ -170,6 +172,7 @@ def main_table(campaign: Campaign, summary: Mapping[str, Any]) -> str:
                     fa_text,
                     _sec(k["all"]["p95_delay"]),
                     _pct(k["all"]["isolation"]),
+                    _pct(k["all"]["isolation_of_detected"]),
                 ]
             )
     return _md_table(headers, rows)
@@ -182,6 +185,7 @@ def markdown(
     notes: Sequence[str],
     figures: Sequence[Path],
     elapsed: float | None = None,
+    counts: tuple[int, int] = (0, 0),
 ) -> str:
     methods = list(summary["methods"])
     parts = [
@@ -208,7 +212,11 @@ def markdown(
         "",
     ]
     if elapsed is not None:
-        parts += [f"Wall time of this invocation: {elapsed:.0f} s.", ""]
+        parts += [
+            f"Wall time of this invocation: {elapsed:.0f} s ({counts[0]} units run,"
+            f" {counts[1]} reused from an earlier invocation).",
+            "",
+        ]
     if notes:
         parts += ["## Notes", "", *[f"- {n}" for n in notes], ""]
     parts += [
@@ -216,8 +224,9 @@ def markdown(
         "",
         "Detection rate at each size of the fault family (over all faulty agents and seeds),"
         " false alarms per hour of fault-free validation operation (any agent; exact"
-        " one-sided 95 % Poisson bound), 95th-percentile detection delay and isolation"
-        " accuracy over all sizes of the family.",
+        " one-sided 95 % Poisson bound), 95th-percentile detection delay over the detected"
+        " runs, and isolation accuracy over all sizes of the family: over all runs (a missed"
+        " fault is not isolated) and over the detected runs only.",
         "",
         main_table(campaign, summary),
         "",
@@ -426,6 +435,9 @@ def write_report(
     pngs = figures(campaign, summary, agent_ids, out, delays_by_kind(run))
     path = out / "report.md"
     path.write_text(
-        markdown(campaign, summary, agent_ids, run.notes, pngs, elapsed), encoding="utf-8"
+        markdown(
+            campaign, summary, agent_ids, run.notes, pngs, elapsed, (run.executed, run.reused)
+        ),
+        encoding="utf-8",
     )
     return path, summary
