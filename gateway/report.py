@@ -367,17 +367,17 @@ def figures(
     plt.close(fig)
 
     methods = list(summary["methods"])
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(methods) * len(families)), 3.5))
-    data, labels = [], []
-    for family in families:
-        for m in methods:
-            data.append(delays.get(m, {}).get(family.kind, []) or [float("nan")])
-            labels.append(f"{m}\n{family.kind}")
-    ax.boxplot(data, showfliers=True)
-    ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=6, rotation=60)
-    ax.set_ylabel("detection delay [s]")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
+    fig, axes = plt.subplots(
+        1, len(families), figsize=(3.2 * len(families), 3.2), squeeze=False, sharey=True
+    )
+    for ax, family in zip(axes[0], families, strict=True):
+        data = [delays.get(m, {}).get(family.kind, []) or [float("nan")] for m in methods]
+        ax.boxplot(data)
+        ax.set_xticks(range(1, len(methods) + 1), methods, fontsize=7, rotation=30)
+        ax.set_yscale("log")
+        ax.set_title(family.kind, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("detection delay [s] (detected runs)")
     fig.tight_layout()
     paths.append(out / "delays.png")
     fig.savefig(paths[-1], dpi=100)
