@@ -182,3 +182,24 @@ def test_evaluate_bad_campaign_file(tmp_path: Path, capsys: pytest.CaptureFixtur
     bad.write_text("name: x\nsystem: paper\nduration: 2\n", encoding="utf-8")
     assert main(["evaluate", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "missing required field 'onset'" in capsys.readouterr().err
+
+
+def test_campaign_on_another_system_file(tmp_path: Path) -> None:
+    """Nothing is three-agent specific: a two-agent system given by path next to the file."""
+    import yaml
+
+    from gateway.config import preset_path, read_yaml
+
+    paper = read_yaml(preset_path("paper.yaml"))
+    two = {**paper, "agents": paper["agents"][:2]}
+    (tmp_path / "two.yaml").write_text(yaml.safe_dump(two), encoding="utf-8")
+    data = {**TINY, "system": "two.yaml", "agents": None, "methods": ["discrete", "kalman"]}
+    data = {k: v for k, v in data.items() if v is not None}
+    campaign_file = tmp_path / "campaign.yaml"
+    campaign_file.write_text(yaml.safe_dump(data), encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["evaluate", str(campaign_file), "--out", str(out), "--workers", "1"]) == 0
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    confusion = summary["methods"]["discrete"]["confusion"]
+    assert sorted(confusion) == ["1", "2"] and sorted(confusion["1"]) == ["1", "2", "none"]
+    assert "| kalman | jam |" in (out / "report.md").read_text(encoding="utf-8")
