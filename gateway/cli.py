@@ -527,8 +527,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             progress=progress.update,
             note=progress.message,
         )
-    finally:
+    except BaseException:
+        # Interrupted: drop the queued units (the finished ones are on disk already).
+        if client is not None:
+            executor.shutdown(wait=False)
+        else:
+            executor.shutdown(wait=False, cancel_futures=True)
+        raise
+    else:
         executor.shutdown(wait=True)
+    finally:
         if client is not None:
             client.close()
     progress.close()
