@@ -319,7 +319,9 @@ def markdown(
         " alarm was up during the window; isolated means exactly the faulty agent. Sizes are"
         " in each fault's units (`gateway/scenario.py`); `sensor_bias` sizes are fractions of"
         " the agent's full-scale position; `loss_of_effectiveness` sizes are the lost fraction"
-        " 1 - g; `jam` has no size.",
+        " 1 - g; `jam` has no size. The methods share the calibration procedure and seeds,"
+        " not a tuned false-alarm rate: how each method's bands hold on fresh seeds is what"
+        " the validation false-alarm rate measures.",
         "",
     ]
     return "\n".join(parts)
