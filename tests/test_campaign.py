@@ -203,3 +203,18 @@ def test_campaign_on_another_system_file(tmp_path: Path) -> None:
     confusion = summary["methods"]["discrete"]["confusion"]
     assert sorted(confusion) == ["1", "2"] and sorted(confusion["1"]) == ["1", "2", "none"]
     assert "| kalman | jam |" in (out / "report.md").read_text(encoding="utf-8")
+    # Run again in a fresh interpreter: everything is reused, and the local path never
+    # imports Dask.
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys; from gateway.cli import main;"
+        f" rc = main(['evaluate', {str(campaign_file)!r}, '--out', {str(out)!r}]);"
+        " print(rc, sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120
+    )
+    assert done.stdout.strip().splitlines()[-1] == "0 []"
+    assert "0 units run" in done.stdout
