@@ -164,6 +164,8 @@ def cmd_ecu(args: argparse.Namespace) -> int:
         signals.d[:, 0, c],
         signals.f[:, 0, c],
         resume_commands=resume,
+        jam=signals.jam[:, 0, c],
+        sensor=signals.sensor[:, 0, c],
     )
     log, bus = _open_log_and_bus(args)
     try:
