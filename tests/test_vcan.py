@@ -38,6 +38,7 @@ PERIOD = 0.08
 # p99, 208 ms worst with the host otherwise idle; up to 1.17 s with the host's two cores busy
 # with other work. A shorter deadline turns that scheduling jitter into COMM_LOST.
 DEADLINE_CYCLES = 16
+WARMUP_CYCLES = 25
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
 HOW = (
     "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
@@ -171,7 +172,7 @@ class Rig:
                 "--deadline-cycles",
                 str(DEADLINE_CYCLES),
                 "--warmup-cycles",
-                "25",
+                str(WARMUP_CYCLES),
                 "--record",
                 str(self.workdir),
                 "--recording-id",
@@ -319,6 +320,26 @@ def status_history(
     ]
 
 
+def assert_replay_gives_the_live_verdicts(rig: Rig) -> None:
+    """``hil-fdi replay`` of candump's log (can-utils' own file, of separate processes on a real
+    SocketCAN bus) sends the same GW_Status frames, byte for byte and in order, as the live
+    gateways did, up to the last SYNC (after it, the FCC-lost watchdog's frames depend on live
+    scheduling)."""
+    out = rig.workdir / "candump.replay.log"
+    argv = ["replay", str(rig.log), "--config", str(CONFIG), "--design", str(rig.design)]
+    argv += ["--thresholds", str(rig.thresholds), "--out", str(out)]
+    argv += ["--deadline-cycles", str(DEADLINE_CYCLES), "--warmup-cycles", str(WARMUP_CYCLES)]
+    assert main(argv) == 0
+    live, replayed = read_candump(rig.log), read_candump(out)
+    end = max(t for t, fid, _ in live if fid == 0x100) + 2 * PERIOD
+    for gateway in (1, 2, 3):
+        fid = dbc().get_message_by_name(f"GW_Status_{gateway}").frame_id
+        a = [data for t, f, data in live if f == fid and t <= end]
+        b = [data for t, f, data in replayed if f == fid and t <= end]
+        print(f"replay of candump's log: GW_Status_{gateway} {len(b)} frames, live {len(a)}")
+        assert a and b == a, f"gateway {gateway}: replayed status frames differ from the live ones"
+
+
 def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     rig.scenario.write_text(
         "name: vcan\nduration: 14.0\nseed: 21\nfaults:\n"
@@ -364,6 +385,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     for gateway in (1, 2, 3):
         cycles = [c for c, _, _ in status_history(frames, gateway, 1)]
         assert max(b - a for a, b in itertools.pairwise(cycles)) <= 10
+    assert_replay_gives_the_live_verdicts(rig)
     assert sorted(p.name for p in rig.workdir.glob("gateway_*.rrd")) == [
         "gateway_1.rrd",
         "gateway_2.rrd",
@@ -443,3 +465,4 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
                 assert not gone, f"gateway {gateway}, agent {other}: {gone[:5]}"
             final = [s for _, t, s in others if t <= end][-1]
             assert final == "OK", f"gateway {gateway}, agent {other} ends {final}"
+    assert_replay_gives_the_live_verdicts(rig)
