@@ -120,6 +120,7 @@ class GatewayNode:
         self._last_sync: float | None = None
         self._last_lost: float | None = None
         self.last_activity: float | None = None  # clock time of the last SYNC
+        self._residual_capacity = codec.residual_capacity(self.agent)
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         self.counters.received += 1
@@ -190,7 +191,7 @@ class GatewayNode:
             if report.cycle % self.residual_period == 0 and np.all(np.isfinite(report.residual)):
                 # Monitoring only: what does not fit the frame is not sent (the status frame
                 # carries every verdict).
-                shown = report.residual[: self.codec.residual_capacity(self.agent)]
+                shown = report.residual[: self._residual_capacity]
                 out.append(
                     self.codec.encode_residual(
                         self.agent, report.counter, [float(v) for v in shown]
@@ -223,6 +224,7 @@ class StatusObserver:
         self.codec = codec
         self.frames: list[tuple[float, StatusFrame]] = []
         self.bad = 0
+        self._ids = frozenset(codec.frame_id("status", j) for j in codec.agents)
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         if msg.arbitration_id not in self._ids:
@@ -235,10 +237,6 @@ class StatusObserver:
         if isinstance(frame, StatusFrame):
             self.frames.append((msg.timestamp, frame))
         return []
-
-    @property
-    def _ids(self) -> set[int]:
-        return {self.codec.frame_id("status", j) for j in self.codec.agents}
 
 
 # --- embedded: all nodes in one thread on the virtual bus ---------------------------------------

@@ -129,9 +129,9 @@ def dask_offload() -> Any:
     starting it before a test keeps the leak check meaningful for everything else (the
     cluster's own threads and worker processes must still be gone after the test).
     """
-    distributed = pytest.importorskip("distributed")
     import asyncio
 
+    import distributed  # in the test extra: missing is a failure, not a skip
     from distributed.utils import offload
 
     asyncio.run(offload(lambda: None))
