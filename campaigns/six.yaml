@@ -6,15 +6,15 @@ description: >-
   Six actuators, two per aileron, with the preset's own topology; everything else as in
   campaigns/three.yaml.
 system: six
-duration: 10.0
-onset: 4.0
+duration: 20.0
+onset: 5.0
 warmup: 1.0
-margin: 0.25
+false_alarm_target: 1.0
 persistence: 3/5
 seeds:
-  faults: {first: 1, count: 20}
-  calibration: {first: 1000, count: 20, duration: 30.0}
-  validation: {first: 5000, count: 60, duration: 30.0}
+  faults: {first: 1, count: 30}
+  calibration: {first: 1000, count: 180, duration: 61.0}
+  validation: {first: 5000, count: 480, duration: 61.0}
 methods: [discrete, paper, bit, kalman]
 paper: {alpha: 0.01, phi: 5.0e+6}
 faults:

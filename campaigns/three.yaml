@@ -1,21 +1,24 @@
 # Diagnosis quality campaign on the paper's three-agent system (EMA, EHSA, EHA).
 #   hil-fdi evaluate campaigns/three.yaml       (writes runs/campaign-three/report.md)
-# Every fault family runs at each size on each agent in turn, on the same 20 fault seeds:
+# Every fault family runs at each size on each agent in turn, on the same 30 fault seeds:
 # the same commands, disturbances and quantisation for every method.
 name: three
 description: >-
   Three heterogeneous aileron actuators (Cao et al. 2022, Section 5), every agent monitoring
-  the other two. Runs are 10 s long (fault from 4 s to the end) to fit a two-core machine.
+  the other two. Fault runs are 20 s long (fault from 5 s to the end). Every method is
+  calibrated to the same false-alarm target, 1 alarm per fault-free hour, on 3 h of
+  calibration runs (180 runs of 60 s after the 1 s warm-up), and its false-alarm rate is
+  then measured on 8 h of other seeds.
 system: paper            # a preset of the package (gateway/presets/paper.yaml) or a path
-duration: 10.0           # s per fault run
-onset: 4.0               # s; the fault stays to the end of the run (fault_duration: none)
+duration: 20.0           # s per fault run
+onset: 5.0               # s; the fault stays to the end of the run (fault_duration: none)
 warmup: 1.0              # s ignored at the start of every run, for every method
-margin: 0.25             # bands widened by 25 % of their half-width, for every method
+false_alarm_target: 1.0  # alarms per fault-free hour (any agent), the same for every method
 persistence: 3/5         # alarm when 3 of the last 5 cycles exceed, for every method
 seeds:
-  faults: {first: 1, count: 20}
-  calibration: {first: 1000, count: 20, duration: 30.0}
-  validation: {first: 5000, count: 60, duration: 30.0}
+  faults: {first: 1, count: 30}
+  calibration: {first: 1000, count: 180, duration: 61.0}
+  validation: {first: 5000, count: 480, duration: 61.0}
 methods: [discrete, paper, bit, kalman]
 paper: {alpha: 0.01, phi: 5.0e+6}   # alpha = 0.1 is rejected by verification; 0.01 solves
 faults:

@@ -71,6 +71,11 @@ class Detector(Protocol):
     @property
     def name(self) -> MethodName: ...
 
+    @property
+    def one_sided(self) -> bool:
+        """True for a statistic ``>= 0`` that alarms only when large (a chi-square)."""
+        ...
+
     def residuals(self, record: Record) -> FloatArray: ...
 
 
@@ -97,6 +102,7 @@ class DeployedFilter:
 
     designs: Mapping[int, FilterDesign]
     name: MethodName = "discrete"
+    one_sided: bool = False
 
     def residuals(self, record: Record) -> FloatArray:
         return _filter_residuals(self.designs, record)
@@ -128,6 +134,7 @@ class PaperFilter:
 
     designs: Mapping[int, FilterDesign]
     name: MethodName = "paper"
+    one_sided: bool = False
 
     @classmethod
     def from_continuous(cls, designs: Mapping[int, FilterDesign], dt: float) -> PaperFilter:
@@ -143,6 +150,7 @@ class BuiltInTest:
 
     system: SystemConfig
     name: MethodName = "bit"
+    one_sided: bool = False
 
     def residuals(self, record: Record) -> FloatArray:
         cycles, runs, _ = record.u.shape
@@ -204,6 +212,7 @@ class KalmanInnovation:
 
     gains: Mapping[int, KalmanGains]
     name: MethodName = "kalman"
+    one_sided: bool = True
 
     @classmethod
     def for_system(cls, system: SystemConfig) -> KalmanInnovation:

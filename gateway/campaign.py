@@ -21,6 +21,7 @@ No I/O here: :func:`gateway.config.load_campaign` parses the file and
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -72,7 +73,8 @@ class Campaign:
     agents: tuple[int, ...] | None = None  # None: every agent of the system
     fault_duration: float | None = None  # None: to the end of the run
     warmup: float = 1.0
-    margin: float = 0.25
+    margin: float = 0.25  # the sup/inf rule, used when false_alarm_target is None
+    false_alarm_target: float | None = None  # alarms per fault-free hour, any agent
     persistence: Persistence = field(default_factory=Persistence)
     paper_alpha: float = 0.01
     paper_phi: float = 5e6
@@ -91,6 +93,16 @@ class Campaign:
             )
         if not self.faults:
             raise ConfigError("faults: expected at least one fault family, got none")
+        target = self.false_alarm_target
+        if target is not None and not (math.isfinite(target) and target > 0):
+            raise ConfigError(
+                f"false_alarm_target: expected alarms per hour > 0, got {target!r}"
+            )
+
+    def calibration_hours(self) -> float:
+        """Fault-free hours of the calibration runs after the warm-up."""
+        c = self.calibration
+        return c.count * (c.duration - self.warmup) / 3600.0
 
     def fault_end(self) -> float | None:
         return None if self.fault_duration is None else self.onset + self.fault_duration
@@ -152,7 +164,7 @@ def calibration_unit(campaign: Campaign) -> Unit:
     return Unit("calibration", c.seeds, c.duration)
 
 
-def work_units(campaign: Campaign, system: SystemConfig, chunk: int = 20) -> list[Unit]:
+def work_units(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> list[Unit]:
     """Validation and fault units (the calibration unit comes first, on its own)."""
     units: list[Unit] = []
     v = campaign.validation

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,8 +35,9 @@ from gateway.baselines import (
 )
 from gateway.campaign import Campaign, Unit, calibration_unit, work_units
 from gateway.decision import Persistence
+from gateway.fa_target import alarm_count, allowed_alarms, bands_at, level_for, normalise
 from gateway.metrics import alarm_onsets, fault_outcomes
-from gateway.models import stable_hash
+from gateway.models import FloatArray, stable_hash
 from gateway.scenario import generate
 from gateway.simulate import simulate
 from gateway.synthesis.design import FilterDesign
@@ -57,6 +58,7 @@ class UnitContext:
     warmup: float
     margin: float
     persistence: Persistence
+    false_alarm_target: float | None = None
     bands: Mapping[str, Bands] | None = None  # None: this is the calibration context
 
     def fingerprint(self) -> str:
@@ -75,6 +77,7 @@ class UnitContext:
                 "designs": designs,
                 "warmup": self.warmup,
                 "margin": self.margin,
+                "false_alarm_target": self.false_alarm_target,
                 "persistence": [self.persistence.k, self.persistence.n],
                 "bands": bands,
             }
@@ -95,41 +98,89 @@ def detectors(ctx: UnitContext) -> list[Detector]:
     return out
 
 
-def run_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
-    """Simulate the unit's runs once and rate every method on them (JSON-ready result)."""
-    system = ctx.system
+BATCH_RUNS = 40  # runs simulated together: vectorised over runs, memory bounded
+
+
+def _records(unit: Unit, system: SystemConfig) -> Iterator[tuple[FloatArray, Record]]:
+    """The unit's runs, simulated in batches of :data:`BATCH_RUNS` seeds."""
     bounds = {j: m.disturbance_bound for j, m in system.models.items()}
     scenario = unit.scenario()
-    signals = generate(scenario, system.agent_ids, system.frame_period, bounds, unit.seeds)
-    positions = simulate(system, {}, signals).positions
-    record = Record(signals.t, signals.agent_ids, signals.u, positions)
-    warm = round(ctx.warmup / system.frame_period)
+    for start in range(0, len(unit.seeds), BATCH_RUNS):
+        seeds = unit.seeds[start : start + BATCH_RUNS]
+        signals = generate(scenario, system.agent_ids, system.frame_period, bounds, seeds)
+        positions = simulate(system, {}, signals).positions
+        yield signals.t, Record(signals.t, signals.agent_ids, signals.u, positions)
+
+
+def _calibrate(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    """Every method's bands from the calibration runs, by the campaign's threshold rule."""
+    warm = round(ctx.warmup / ctx.system.frame_period)
+    dets = detectors(ctx)
+    chunks: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
+    for _, record in _records(unit, ctx.system):
+        for det in dets:
+            chunks[det.name].append(det.residuals(record)[warm:])
+    hours = len(unit.seeds) * (unit.duration - ctx.warmup) / 3600.0
     methods: dict[str, Any] = {}
-    for det in detectors(ctx):
-        r = det.residuals(record)
-        if unit.kind == "calibration":
-            b = calibrate_bands(r, warm, ctx.margin)
+    for det in dets:
+        residuals = chunks.pop(det.name)
+        if ctx.false_alarm_target is None:
+            b = calibrate_bands(np.concatenate(residuals, axis=1), 0, ctx.margin)
             methods[det.name] = {"upper": b.upper.tolist(), "lower": b.lower.tolist()}
             continue
-        assert ctx.bands is not None
-        alarm = alarm_states(r, ctx.bands[det.name], warm, ctx.persistence)
-        if unit.kind == "validation":
-            methods[det.name] = {
-                "false_alarms": [alarm_onsets(alarm[:, :, c]) for c in range(alarm.shape[2])],
-                "hours": signals.runs * (unit.duration - ctx.warmup) / 3600.0,
-            }
-            continue
-        assert unit.fault is not None
-        rows = fault_outcomes(
-            signals.t, alarm, signals.agent_ids, unit.fault.agent, unit.fault.onset, unit.fault.end
-        )
+        norm = normalise(residuals, ctx.persistence, one_sided=det.one_sided)
+        del residuals
+        allowed = allowed_alarms(ctx.false_alarm_target, hours)
+        level = level_for(norm, allowed)
+        upper, lower = bands_at(norm, level)
+        per_agent = [alarm_count(norm.e[a], level, ctx.persistence) for a in range(len(upper))]
         methods[det.name] = {
-            "runs": [
+            "upper": upper.tolist(),
+            "lower": lower.tolist(),
+            "level": level,
+            "allowed": allowed,
+            "alarms": sum(per_agent),
+            "alarms_per_agent": per_agent,
+            "hours": hours,
+        }
+    return {"unit": unit.key(), "label": unit.label, "family_size": None, "methods": methods}
+
+
+def run_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    """Simulate the unit's runs once and rate every method on them (JSON-ready result)."""
+    if unit.kind == "calibration":
+        return _calibrate(unit, ctx)
+    assert ctx.bands is not None
+    warm = round(ctx.warmup / ctx.system.frame_period)
+    dets = detectors(ctx)
+    false_alarms: dict[str, list[int]] = {d.name: [0] * len(ctx.system.agent_ids) for d in dets}
+    runs: dict[str, list[dict[str, Any]]] = {d.name: [] for d in dets}
+    before_onset: dict[str, int] = {d.name: 0 for d in dets}
+    for t, record in _records(unit, ctx.system):
+        for det in dets:
+            alarm = alarm_states(det.residuals(record), ctx.bands[det.name], warm, ctx.persistence)
+            if unit.fault is None:
+                counts = [alarm_onsets(alarm[:, :, c]) for c in range(alarm.shape[2])]
+                false_alarms[det.name] = [
+                    a + b for a, b in zip(false_alarms[det.name], counts, strict=True)
+                ]
+                continue
+            f = unit.fault
+            rows = fault_outcomes(t, alarm, record.agent_ids, f.agent, f.onset, f.end)
+            runs[det.name] += [
                 {"detected_at": o.detected_at, "delay": o.delay, "blamed": list(o.blamed)}
                 for o in rows
-            ],
-            "before_onset": alarm_onsets(alarm[signals.t < unit.fault.onset]),
-        }
+            ]
+            before_onset[det.name] += alarm_onsets(alarm[t < f.onset])
+    methods: dict[str, Any] = {}
+    for det in dets:
+        if unit.fault is None:
+            methods[det.name] = {
+                "false_alarms": false_alarms[det.name],
+                "hours": len(unit.seeds) * (unit.duration - ctx.warmup) / 3600.0,
+            }
+        else:
+            methods[det.name] = {"runs": runs[det.name], "before_onset": before_onset[det.name]}
     return {
         "unit": unit.key(),
         "label": unit.label,
@@ -265,6 +316,7 @@ def run_campaign(
         warmup=campaign.warmup,
         margin=campaign.margin,
         persistence=campaign.persistence,
+        false_alarm_target=campaign.false_alarm_target,
     )
     cal_results, ran, reused, complete = _execute(
         [calibration_unit(campaign)], ctx, executor, unit_dir, show, limit
@@ -272,6 +324,15 @@ def run_campaign(
     if not cal_results:
         return CampaignRun({}, [], notes, ran, reused, complete=False)
     calibration = cal_results[0]
+    if campaign.false_alarm_target is not None:
+        hours = campaign.calibration_hours()
+        if allowed_alarms(campaign.false_alarm_target, hours) == 0:
+            notes.append(
+                f"false_alarm_target {campaign.false_alarm_target:g}/h times {hours:.3g} h of"
+                " calibration runs is below one alarm: every method's bands are the narrowest"
+                " with no alarm on the calibration runs; give more calibration runs to reach"
+                " the target"
+            )
     bands = {
         m: Bands(np.array(v["upper"]), np.array(v["lower"]))
         for m, v in calibration["methods"].items()

@@ -342,6 +342,7 @@ CAMPAIGN_KEYS = {
     "fault_duration",
     "warmup",
     "margin",
+    "false_alarm_target",
     "persistence",
     "seeds",
     "faults",
@@ -474,6 +475,12 @@ def campaign_from_mapping(data: Any) -> Campaign:
     paper = _mapping(top.get("paper", {}), "paper")
     _keys(paper, {"alpha", "phi"}, "paper")
     fault_duration = top.get("fault_duration")
+    if "margin" in top and "false_alarm_target" in top:
+        raise ConfigError(
+            "campaign: expected one threshold rule, 'margin' (sup/inf widened) or"
+            " 'false_alarm_target' (alarms per hour), got both"
+        )
+    target = top.get("false_alarm_target")
     return Campaign(
         name=str(top.get("name", "campaign")),
         description=str(top.get("description", "")),
@@ -485,6 +492,7 @@ def campaign_from_mapping(data: Any) -> Campaign:
         else _number(fault_duration, "fault_duration"),
         warmup=_number(top.get("warmup", 1.0), "warmup"),
         margin=_number(top.get("margin", 0.25), "margin"),
+        false_alarm_target=None if target is None else _number(target, "false_alarm_target"),
         persistence=Persistence(k, n),
         faults=tuple(_family(f, f"faults[{n}]") for n, f in enumerate(faults_raw)),
         fault_seeds=_seed_set(seeds["faults"], "seeds.faults", duration),

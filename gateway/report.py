@@ -9,6 +9,7 @@ from typing import Any
 
 from gateway.campaign import Campaign
 from gateway.campaign_run import CampaignRun
+from gateway.fa_target import allowed_alarms
 from gateway.metrics import (
     NONE,
     FalseAlarmRate,
@@ -106,7 +107,9 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
                 "smallest95": smallest_detected(rates),
                 "smallest95_by_agent": per_agent_smallest,
             }
+        cal = run.calibration["methods"][m]
         summary["methods"][m] = {
+            "calibration": {key: v for key, v in cal.items() if key not in ("upper", "lower")},
             "false_alarms": None
             if fa is None
             else {
@@ -142,6 +145,24 @@ def _sec(v: float | None) -> str:
 
 def _size(v: float | None) -> str:
     return "none" if v is None else f"{v:g}"
+
+
+def threshold_rule(campaign: Campaign) -> str:
+    """One sentence: how every method's bands were set."""
+    if campaign.false_alarm_target is None:
+        return (
+            f"Every method: bands = sup/inf of its residual over the calibration runs after a"
+            f" {campaign.warmup:g} s warm-up, widened by {campaign.margin:.0%} of the half-band."
+        )
+    hours = campaign.calibration_hours()
+    return (
+        f"Every method calibrated to the same false-alarm target,"
+        f" {campaign.false_alarm_target:g} alarm(s) per fault-free hour (any agent): on the"
+        f" {hours:.3g} h of calibration runs (after a {campaign.warmup:g} s warm-up) its bands"
+        f" (its sup/inf band about the band's centre, or its sup for the one-sided Kalman"
+        f" statistic, scaled by one level per method) are the narrowest that raise at most"
+        f" {allowed_alarms(campaign.false_alarm_target, hours)} alarms (`gateway/fa_target.py`)."
+    )
 
 
 def main_table(campaign: Campaign, summary: Mapping[str, Any]) -> str:
@@ -205,9 +226,8 @@ def markdown(
         f" {campaign.calibration.duration:g} s (seeds from {campaign.calibration.first}),"
         f" validation {campaign.validation.count} fault-free runs of"
         f" {campaign.validation.duration:g} s (seeds from {campaign.validation.first}).",
-        f"Every method: bands = sup/inf of its residual over the calibration runs after a"
-        f" {campaign.warmup:g} s warm-up, widened by {campaign.margin:.0%} of the half-band;"
-        f" alarm when {campaign.persistence.k} of the last {campaign.persistence.n} cycles"
+        threshold_rule(campaign)
+        + f" Alarm when {campaign.persistence.k} of the last {campaign.persistence.n} cycles"
         " exceed. Methods: " + ", ".join(f"`{m}` ({METHOD_TITLES[m]})" for m in methods) + ".",
         "",
     ]
@@ -276,15 +296,30 @@ def markdown(
                         ]
                     )
     parts += [_md_table(headers, rows), ""]
-    parts += ["## False alarms (fault-free validation runs)", ""]
+    parts += [
+        "## False alarms",
+        "",
+        "Calibration: the alarms each method's final bands raise on the calibration runs (the"
+        " ones the bands were fitted to) and its level (1 = the calibration sup/inf band)."
+        " Validation: fault-free runs on other seeds, which the bands have not seen.",
+        "",
+    ]
     rows = []
     for m, ms in summary["methods"].items():
         fa = ms["false_alarms"]
         if fa is None:
             continue
+        cal = ms["calibration"]
+        cal_text = (
+            "-"
+            if "alarms" not in cal
+            else f"{cal['alarms']} of {cal['allowed']} allowed in {cal['hours']:.3g} h"
+        )
         rows.append(
             [
                 m,
+                "-" if "level" not in cal else f"{cal['level']:.4g}",
+                cal_text,
                 str(fa["count"]),
                 f"{fa['hours']:.3g}",
                 f"{fa['per_hour']:.3g}",
@@ -292,8 +327,18 @@ def markdown(
                 ", ".join(f"{j}: {n}" for j, n in fa["per_agent"].items()),
             ]
         )
+    headers = [
+        "method",
+        "level",
+        "calibration alarms",
+        "validation alarms",
+        "hours",
+        "per hour",
+        "95 % bound",
+        "per agent",
+    ]
     parts += [
-        _md_table(["method", "alarms", "hours", "per hour", "95 % bound", "per agent"], rows),
+        _md_table(headers, rows),
         "",
         "## Isolation: confusion matrices (all fault kinds and sizes)",
         "",
@@ -319,9 +364,9 @@ def markdown(
         " alarm was up during the window; isolated means exactly the faulty agent. Sizes are"
         " in each fault's units (`gateway/scenario.py`); `sensor_bias` sizes are fractions of"
         " the agent's full-scale position; `loss_of_effectiveness` sizes are the lost fraction"
-        " 1 - g; `jam` has no size. The methods share the calibration procedure and seeds,"
-        " not a tuned false-alarm rate: how each method's bands hold on fresh seeds is what"
-        " the validation false-alarm rate measures.",
+        " 1 - g; `jam` has no size. The methods share the calibration procedure and seeds;"
+        " how each method's bands hold on fresh seeds is what the validation false-alarm rate"
+        " measures.",
         "",
     ]
     return "\n".join(parts)

@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from gateway.artifacts import save_designs
-from gateway.campaign import Campaign, calibration_unit, work_units
-from gateway.campaign_run import run_campaign
+from gateway.baselines import Bands
+from gateway.campaign import Campaign, Unit, calibration_unit, work_units
+from gateway.campaign_run import UnitContext, detectors, run_campaign, run_unit
 from gateway.cli import main
 from gateway.config import campaign_from_mapping, load_campaign, resolve_system
 from gateway.errors import ConfigError
+from gateway.fa_target import allowed_alarms
 from gateway.report import write_report
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
@@ -218,3 +222,51 @@ def test_campaign_on_another_system_file(tmp_path: Path) -> None:
     )
     assert done.stdout.strip().splitlines()[-1] == "0 []"
     assert "0 units run" in done.stdout
+
+
+def test_campaign_target_rule_holds_on_its_own_calibration_runs(
+    tmp_path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
+) -> None:
+    data = {
+        **{k: v for k, v in TINY.items() if k != "margin"},
+        "duration": 4.0,
+        "onset": 2.0,
+        "false_alarm_target": 3000.0,  # per hour; 8 runs of 3.7 s: 24 alarms allowed
+        "seeds": {**TINY["seeds"], "calibration": {"first": 1000, "count": 8}},
+    }
+    campaign = campaign_from_mapping(data)
+    ctx = UnitContext(
+        system=system,
+        methods=campaign.methods,
+        discrete=designs,
+        paper=None,
+        warmup=campaign.warmup,
+        margin=campaign.margin,
+        persistence=campaign.persistence,
+        false_alarm_target=campaign.false_alarm_target,
+    )
+    cal_unit = calibration_unit(campaign)
+    cal = run_unit(cal_unit, ctx)
+    hours = 8 * (4.0 - campaign.warmup) / 3600
+    assert allowed_alarms(3000.0, hours) == 24
+    bands = {}
+    for det in detectors(ctx):
+        entry = cal["methods"][det.name]
+        assert entry["allowed"] == 24 and entry["hours"] == pytest.approx(hours)
+        assert entry["alarms"] <= 24 and sum(entry["alarms_per_agent"]) == entry["alarms"]
+        bands[det.name] = Bands(np.array(entry["upper"]), np.array(entry["lower"]))
+    # The same seeds through the validation path (alarm_states, rising edges) give the
+    # calibration's own count, method by method.
+    again = Unit("validation", cal_unit.seeds, cal_unit.duration)
+    val = run_unit(again, dataclasses.replace(ctx, bands=bands))
+    for name, entry in cal["methods"].items():
+        assert val["methods"][name]["false_alarms"] == entry["alarms_per_agent"]
+    # At such a high target every method does alarm (the bands are inside the sup/inf band).
+    assert all(cal["methods"][m]["level"] < 1 for m in cal["methods"])
+
+
+def test_campaign_refuses_two_threshold_rules_and_a_bad_target() -> None:
+    with pytest.raises(ConfigError, match="one threshold rule"):
+        campaign_from_mapping({**TINY, "margin": 0.25, "false_alarm_target": 1.0})
+    with pytest.raises(ConfigError, match="false_alarm_target: expected alarms per hour > 0"):
+        campaign_from_mapping({**TINY, "false_alarm_target": 0})
