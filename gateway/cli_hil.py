@@ -28,7 +28,7 @@ from gateway.monitor import GatewayMonitor, MonitorConfig
 from gateway.progress import ProgressLine
 from gateway.runtime import GatewayNode, Shutdown, StatusObserver, run_fcc, run_node
 from gateway.system import SystemConfig
-from sim_ecus.nodes import EcuNode, FccNode
+from sim_ecus.nodes import FccNode, ecu_for
 
 if TYPE_CHECKING:
     from gateway.logaudit import ReplayReport
@@ -146,7 +146,6 @@ def cmd_ecu(args: argparse.Namespace) -> int:
         raise ConfigError(f"--agent: expected one of {list(system.agent_ids)}, got {args.agent}")
     codec = hil_codec(system)
     _, signals = _signals(system, args.scenario)
-    c = signals.column(args.agent)
     resume = None
     if args.resume:
         # The commands as the bus carries them (13-bit), exactly what the running ECU applied.
@@ -157,22 +156,19 @@ def cmd_ecu(args: argparse.Namespace) -> int:
                 for k in range(signals.cycles)
             ]
         )
-    node = EcuNode(
-        codec,
-        system.models[args.agent],
-        system.frame_period,
-        signals.d[:, 0, c],
-        signals.f[:, 0, c],
-        resume_commands=resume,
-        jam=signals.jam[:, 0, c],
-        sensor=signals.sensor[:, 0, c],
+    node = ecu_for(
+        codec, system.models[args.agent], system.frame_period, signals, resume_commands=resume
     )
     log, bus = _open_log_and_bus(args)
     try:
         with Shutdown() as stop:
             print(f"ecu {args.agent}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
             run_node(
-                bus, node, stop, idle_timeout=args.idle_timeout, period=system.frame_period,
+                bus,
+                node,
+                stop,
+                idle_timeout=args.idle_timeout,
+                period=system.frame_period,
                 log=log,
             )
     finally:
@@ -423,6 +419,7 @@ def _demo_processes(
         spawn("fcc", ["fcc", *common])
         started = time.perf_counter()
         fcc_proc = procs[-1]
+
         def watch() -> None:
             msg = bus.recv(timeout=0.1)
             if msg is not None:
@@ -574,9 +571,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     signals = scenario_signals(system, scenario)
     cycles = min(result.cycles, signals.cycles)
-    outcome_table, verdict, code = _diagnosis(
-        system, scenario, result.observer, signals, cycles
-    )
+    outcome_table, verdict, code = _diagnosis(system, scenario, result.observer, signals, cycles)
     print(f"\nagainst scenario '{scenario.name}' (its fault onsets; the log does not know them):")
     print(outcome_table)
     print(verdict)
@@ -616,10 +611,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     cycles = min(args.cycles, signals.cycles)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     ecus = [
-        EcuNode(
-            codec, system.models[j], system.frame_period, signals.d[:, 0, c], signals.f[:, 0, c]
-        )
-        for c, j in enumerate(system.agent_ids)
+        ecu_for(codec, system.models[j], system.frame_period, signals) for j in system.agent_ids
     ]
     # Pre-generate the frames one gateway receives, so only the gateway is timed.
     frames: list[list[can.Message]] = []
@@ -848,8 +840,7 @@ def add_parsers(sub: Any, common: Any) -> None:
         "--out",
         type=Path,
         default=None,
-        help="log of the replayed gateways' frames (default <LOG stem>.replay<suffix> beside"
-        " LOG)",
+        help="log of the replayed gateways' frames (default <LOG stem>.replay<suffix> beside LOG)",
     )
     p.add_argument("--record", type=Path, default=None, help="directory for gateway_<N>.rrd")
     p.add_argument(
@@ -861,9 +852,7 @@ def add_parsers(sub: Any, common: Any) -> None:
         default=None,
         help="scenario the log was recorded with: adds the detection table (fault onsets)",
     )
-    p.add_argument(
-        "--deadline-cycles", type=int, default=2, help="as for the gateway (default 2)"
-    )
+    p.add_argument("--deadline-cycles", type=int, default=2, help="as for the gateway (default 2)")
     p.add_argument(
         "--warmup-cycles", type=int, default=200, help="as for the gateway (default 200)"
     )

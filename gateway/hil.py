@@ -30,7 +30,7 @@ from gateway.scenario import Scenario, Signals, generate
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
 from gateway.thresholds import Thresholds
-from sim_ecus.nodes import EcuFaults, EcuNode, FccNode
+from sim_ecus.nodes import EcuFaults, EcuNode, FccNode, ecu_for
 
 
 @dataclass
@@ -125,17 +125,8 @@ def build_and_run(
     signals = scenario_signals(system, scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     ecus = {
-        j: EcuNode(
-            codec,
-            system.models[j],
-            system.frame_period,
-            signals.d[:, 0, c],
-            signals.f[:, 0, c],
-            (ecu_faults or {}).get(j),
-            jam=signals.jam[:, 0, c],
-            sensor=signals.sensor[:, 0, c],
-        )
-        for c, j in enumerate(system.agent_ids)
+        j: ecu_for(codec, system.models[j], system.frame_period, signals, (ecu_faults or {}).get(j))
+        for j in system.agent_ids
     }
     gateways = {
         i: make_gateway_node(

@@ -223,7 +223,10 @@ class Signals:
 
     ``f`` is the additive fault on the command, ``jam`` where the actuator's state is held
     (``x[k+1] = x[k]``), ``sensor`` the offset added to the measured position
-    (``y_bus = y + sensor``). ``jam`` and ``sensor`` default to none.
+    (``y_bus = y + sensor``), ``loss`` the lost fraction ``b`` of a loss of effectiveness.
+    ``f`` includes that fault as ``-loss · u`` with these commands ``u``; an ECU that applies
+    the command it received instead uses :meth:`additive_without_loss` and ``loss``.
+    ``jam``, ``sensor`` and ``loss`` default to none.
     """
 
     t: FloatArray
@@ -234,10 +237,15 @@ class Signals:
     seeds: tuple[int, ...]
     jam: NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0, 0), dtype=bool))
     sensor: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)))
+    loss: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)))
 
     def __post_init__(self) -> None:
         shape = self.u.shape
-        for name, empty in (("jam", np.zeros(shape, dtype=bool)), ("sensor", np.zeros(shape))):
+        for name, empty in (
+            ("jam", np.zeros(shape, dtype=bool)),
+            ("sensor", np.zeros(shape)),
+            ("loss", np.zeros(shape)),
+        ):
             value = getattr(self, name)
             if value.size == 0 and value.shape != shape:
                 value = empty
@@ -252,6 +260,10 @@ class Signals:
     def faulty(self) -> NDArray[np.bool_]:
         """Where any fault is present, ``(cycles, runs, agents)``."""
         return np.asarray((np.abs(self.f) > 0) | self.jam | (self.sensor != 0))
+
+    def additive_without_loss(self) -> FloatArray:
+        """``f`` without the loss-of-effectiveness term ``-loss · u``."""
+        return np.asarray(self.f + self.loss * self.u)
 
     @property
     def cycles(self) -> int:
@@ -329,7 +341,7 @@ def generate(
     t: FloatArray = np.arange(cycles, dtype=np.float64) * dt
     shape = (cycles, len(seeds), len(ids))
     u, d, f = np.zeros(shape), np.zeros(shape), np.zeros(shape)
-    jam, sensor = np.zeros(shape, dtype=bool), np.zeros(shape)
+    jam, sensor, loss = np.zeros(shape, dtype=bool), np.zeros(shape), np.zeros(shape)
     for r, seed in enumerate(seeds):
         for c, j in enumerate(ids):
             rng = np.random.default_rng([seed, j])
@@ -342,11 +354,12 @@ def generate(
             c = ids.index(fault.agent)
             if fault.kind == "loss_of_effectiveness":
                 f[:, :, c] += fault.signal(t, u[:, :, c])
+                loss[:, :, c] += np.where(fault.active(t), fault.size, 0.0)[:, None]
             else:
                 f[:, :, c] += fault.signal(t)[:, None]
             jam[:, :, c] |= fault.jammed(t)[:, None]
             sensor[:, :, c] += fault.sensor_offset(t)[:, None]
-    for a in (t, u, d, f, jam, sensor):
+    for a in (t, u, d, f, jam, sensor, loss):
         a.setflags(write=False)
     return Signals(
         t=t,
@@ -357,4 +370,5 @@ def generate(
         seeds=tuple(int(s) for s in seeds),
         jam=jam,
         sensor=sensor,
+        loss=loss,
     )

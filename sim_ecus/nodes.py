@@ -24,6 +24,7 @@ from gateway.bus.codec import CommandFrame, EcuStatus, FrameCodec
 from gateway.errors import FrameError
 from gateway.models import AgentModel, FloatArray
 from gateway.monitor import CYCLE_MODULO
+from gateway.scenario import Signals
 from sim_ecus.plant import ActuatorPlant
 
 
@@ -73,6 +74,7 @@ class EcuNode:
         resume_commands: FloatArray | None = None,
         jam: NDArray[np.bool_] | None = None,
         sensor: FloatArray | None = None,
+        loss: FloatArray | None = None,
     ) -> None:
         self.codec = codec
         # A restarted ECU process: the actuator kept moving while its software was down. With
@@ -86,6 +88,9 @@ class EcuNode:
         # Lock-in-place (state held) and position-sensor offset per cycle; none by default.
         self.jam = np.zeros(self.fault.shape, bool) if jam is None else np.asarray(jam, bool)
         self.sensor = np.zeros(self.fault.shape) if sensor is None else np.asarray(sensor, float)
+        # Loss of effectiveness b: the plant gets (1 - b) u of the command u it *received*
+        # (13 bits on the bus), so ``fault`` must not hold that term already.
+        self.loss = np.zeros(self.fault.shape) if loss is None else np.asarray(loss, float)
         self.injected = faults or EcuFaults()
         self.alive = 0
         self.cycle: int | None = None
@@ -98,6 +103,10 @@ class EcuNode:
             return counter
         delta = (counter - self.cycle + CYCLE_MODULO // 2) % CYCLE_MODULO - CYCLE_MODULO // 2
         return self.cycle + delta
+
+    def _fault(self, k: int, u: FloatArray) -> FloatArray:
+        """Additive fault of cycle ``k`` for the command ``u``: ``f - b u``."""
+        return np.asarray(self.fault[k : k + 1] - self.loss[k : k + 1] * u)
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         try:
@@ -116,17 +125,19 @@ class EcuNode:
             return []  # a repeated command: the actuator has already stepped on it
         if self.cycle is None and self.resume_commands is not None:
             for past in range(min(cycle, self.resume_commands.shape[0])):
+                u_past = self.resume_commands[past : past + 1]
                 self.plant.step(
-                    self.resume_commands[past : past + 1],
+                    u_past,
                     self.disturbance[past : past + 1],
-                    self.fault[past : past + 1],
+                    self._fault(past, u_past),
                     self.jam[past : past + 1],
                 )
         self.cycle = cycle
         k = min(cycle, self.disturbance.shape[0] - 1)
         u = frame.commands[self.agent]
+        applied = np.array([u])
         y = self.plant.step(
-            np.array([u]), self.disturbance[k : k + 1], self.fault[k : k + 1], self.jam[k : k + 1]
+            applied, self.disturbance[k : k + 1], self._fault(k, applied), self.jam[k : k + 1]
         )
         y = y + self.sensor[k : k + 1]  # sensor bias: the measurement only, not the plant
         if cycle in self.injected.silent:
@@ -155,3 +166,27 @@ def scenario_arrays(
 ) -> Mapping[int, tuple[FloatArray, FloatArray]]:
     """Per agent ``(d, f)`` columns of a one-run :class:`gateway.scenario.Signals`."""
     return {j: (d[:, 0, c], f[:, 0, c]) for c, j in enumerate(agent_ids)}
+
+
+def ecu_for(
+    codec: FrameCodec,
+    model: AgentModel,
+    dt: float,
+    signals: Signals,
+    faults: EcuFaults | None = None,
+    resume_commands: FloatArray | None = None,
+) -> EcuNode:
+    """The ECU of ``model`` playing run 0 of ``signals`` (its disturbance and faults)."""
+    c = signals.column(model.agent_id)
+    return EcuNode(
+        codec,
+        model,
+        dt,
+        signals.d[:, 0, c],
+        signals.additive_without_loss()[:, 0, c],
+        faults,
+        resume_commands=resume_commands,
+        jam=signals.jam[:, 0, c],
+        sensor=signals.sensor[:, 0, c],
+        loss=signals.loss[:, 0, c],
+    )

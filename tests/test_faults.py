@@ -11,7 +11,7 @@ from gateway.scenario import FaultSpec, Scenario, generate
 from gateway.simulate import simulate
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
-from sim_ecus.nodes import EcuNode, FccNode
+from sim_ecus.nodes import EcuNode, FccNode, ecu_for
 from sim_ecus.plant import ActuatorPlant
 
 DT = 1e-3
@@ -123,6 +123,32 @@ def test_ecu_node_applies_jam_and_sensor_bias_like_the_simulation(system: System
             assert decoded.position == pytest.approx(
                 float(y_bus[0]), abs=system.models[1].position_resolution
             )  # type: ignore[union-attr]
+
+
+def test_ecu_loses_effectiveness_on_the_command_it_received(system: SystemConfig) -> None:
+    """u_applied = (1 - b) u_bus: the 13-bit command off the bus, not the scenario's u."""
+    codec = FrameCodec(agents=system.agent_ids)
+    b = 0.3
+    s = _signals(system, FaultSpec(2, "loss_of_effectiveness", onset=0.2, size=b), 0.4, runs=1)
+    c = s.column(2)
+    np.testing.assert_array_equal(s.loss[:, 0, c], np.where(s.t >= 0.2, b, 0.0))
+    np.testing.assert_array_equal(s.additive_without_loss(), 0.0)
+    fcc = FccNode(codec, system.agent_ids, s.u[:, 0, :])
+    node = ecu_for(codec, system.models[2], DT, s)
+    reference = ActuatorPlant(system.models[2], DT, runs=1)
+    scenario_u = ActuatorPlant(system.models[2], DT, runs=1)  # what the ECU used to do
+    for k in range(s.cycles):
+        frame = codec.decode(fcc.command(k))
+        node.on_command(frame)  # type: ignore[arg-type]
+        u_bus = np.array([frame.commands[2]])  # type: ignore[union-attr]
+        g = 1.0 - s.loss[k, 0, c]
+        reference.step(g * u_bus, s.d[k : k + 1, 0, c], np.zeros(1))
+        scenario_u.step(u_bus, s.d[k : k + 1, 0, c], s.f[k : k + 1, 0, c])
+    np.testing.assert_allclose(node.plant.x, reference.x, rtol=1e-12, atol=0)
+    # The two models differ by b (u - u_bus): small, but not within rounding.
+    assert np.max(np.abs(node.plant.x - scenario_u.x)) > 1e3 * np.max(
+        np.abs(node.plant.x - reference.x)
+    )
 
 
 def test_fault_kind_and_frequency_are_checked() -> None:
