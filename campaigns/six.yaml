@@ -10,6 +10,7 @@ duration: 20.0
 onset: 5.0
 warmup: 1.0
 false_alarm_target: 1.0
+disturbance: gaussian
 persistence: 3/5
 seeds:
   faults: {first: 1, count: 30}

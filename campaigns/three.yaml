@@ -8,12 +8,15 @@ description: >-
   the other two. Fault runs are 20 s long (fault from 5 s to the end). Every method is
   calibrated to the same false-alarm target, 1 alarm per fault-free hour, on 3 h of
   calibration runs (180 runs of 60 s after the 1 s warm-up), and its false-alarm rate is
-  then measured on 8 h of other seeds.
+  then measured on 8 h of other seeds. The disturbance is band-limited Gaussian noise with
+  sigma = d_max / 3, not clipped at d_max: the clip of the scenarios is an atom that a
+  one-step innovation test reads (see campaigns/three_clipped.yaml).
 system: paper            # a preset of the package (gateway/presets/paper.yaml) or a path
 duration: 20.0           # s per fault run
 onset: 5.0               # s; the fault stays to the end of the run (fault_duration: none)
 warmup: 1.0              # s ignored at the start of every run, for every method
 false_alarm_target: 1.0  # alarms per fault-free hour (any agent), the same for every method
+disturbance: gaussian    # not clipped at d_max (clipped: as the scenarios, bounded)
 persistence: 3/5         # alarm when 3 of the last 5 cycles exceed, for every method
 seeds:
   faults: {first: 1, count: 30}

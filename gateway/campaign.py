@@ -29,11 +29,13 @@ from gateway.baselines import METHODS, MethodName
 from gateway.decision import Persistence
 from gateway.errors import ConfigError
 from gateway.models import stable_hash
-from gateway.scenario import FaultKind, FaultSpec, Scenario
+from gateway.scenario import AdmissibleSet, FaultKind, FaultSpec, Scenario
 from gateway.system import SystemConfig
 from sim_ecus.plant import POSITION_BITS
 
 UnitKind = Literal["calibration", "validation", "fault"]
+Disturbance = Literal["clipped", "gaussian"]
+DISTURBANCES: tuple[Disturbance, ...] = ("clipped", "gaussian")
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,6 +77,7 @@ class Campaign:
     warmup: float = 1.0
     margin: float = 0.25  # the sup/inf rule, used when false_alarm_target is None
     false_alarm_target: float | None = None  # alarms per fault-free hour, any agent
+    disturbance: Disturbance = "clipped"  # AdmissibleSet.disturbance_clipped
     persistence: Persistence = field(default_factory=Persistence)
     paper_alpha: float = 0.01
     paper_phi: float = 5e6
@@ -93,6 +96,10 @@ class Campaign:
             )
         if not self.faults:
             raise ConfigError("faults: expected at least one fault family, got none")
+        if self.disturbance not in DISTURBANCES:
+            raise ConfigError(
+                f"disturbance: expected one of {list(DISTURBANCES)}, got {self.disturbance!r}"
+            )
         target = self.false_alarm_target
         if target is not None and not (math.isfinite(target) and target > 0):
             raise ConfigError(
@@ -117,6 +124,7 @@ class Unit:
     duration: float
     fault: FaultSpec | None = None
     family_size: float | None = None  # the size as the campaign file gives it
+    disturbance: Disturbance = "clipped"
 
     @property
     def label(self) -> str:
@@ -127,7 +135,8 @@ class Unit:
     def scenario(self) -> Scenario:
         """Random admissible commands per seed (as the calibration runs), the unit's fault."""
         faults = () if self.fault is None else (self.fault,)
-        return Scenario(self.label, self.duration, faults)
+        admissible = AdmissibleSet(disturbance_clipped=self.disturbance == "clipped")
+        return Scenario(self.label, self.duration, faults, admissible=admissible)
 
     def key(self) -> dict[str, Any]:
         fault = None
@@ -139,6 +148,7 @@ class Unit:
             "seeds": list(self.seeds),
             "duration": self.duration,
             "fault": fault,
+            "disturbance": self.disturbance,
         }
 
     def digest(self, context_fingerprint: str) -> str:
@@ -161,7 +171,7 @@ def monitored_agents(campaign: Campaign, system: SystemConfig) -> tuple[int, ...
 
 def calibration_unit(campaign: Campaign) -> Unit:
     c = campaign.calibration
-    return Unit("calibration", c.seeds, c.duration)
+    return Unit("calibration", c.seeds, c.duration, disturbance=campaign.disturbance)
 
 
 def work_units(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> list[Unit]:
@@ -169,7 +179,8 @@ def work_units(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> lis
     units: list[Unit] = []
     v = campaign.validation
     for start in range(0, v.count, chunk):
-        units.append(Unit("validation", v.seeds[start : start + chunk], v.duration))
+        seeds = v.seeds[start : start + chunk]
+        units.append(Unit("validation", seeds, v.duration, disturbance=campaign.disturbance))
     end = campaign.fault_end()
     for family in campaign.faults:
         for size in family.sizes:
@@ -184,7 +195,8 @@ def work_units(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> lis
                     end=end,
                     frequency_hz=family.frequency_hz,
                 )
+                seeds = campaign.fault_seeds.seeds
                 units.append(
-                    Unit("fault", campaign.fault_seeds.seeds, campaign.duration, spec, size)
+                    Unit("fault", seeds, campaign.duration, spec, size, campaign.disturbance)
                 )
     return units

@@ -324,6 +324,15 @@ def run_campaign(
     if not cal_results:
         return CampaignRun({}, [], notes, ran, reused, complete=False)
     calibration = cal_results[0]
+    for m, v in calibration["methods"].items():
+        if "level" in v and v["alarms"] < v["allowed"]:
+            notes.append(
+                f"{m}: {v['alarms']} alarm(s) on the calibration runs, fewer than the"
+                f" {v['allowed']} allowed: within 0.01 % below its level ({v['level']:.6g})"
+                f" its bands already raise more than {v['allowed']} (many separate stretches of its"
+                " statistic sit at the same peak), so no level meets the target exactly and"
+                " this method runs below it"
+            )
     if campaign.false_alarm_target is not None:
         hours = campaign.calibration_hours()
         if allowed_alarms(campaign.false_alarm_target, hours) == 0:

@@ -225,7 +225,12 @@ def markdown(
         f" calibration {campaign.calibration.count} fault-free runs of"
         f" {campaign.calibration.duration:g} s (seeds from {campaign.calibration.first}),"
         f" validation {campaign.validation.count} fault-free runs of"
-        f" {campaign.validation.duration:g} s (seeds from {campaign.validation.first}).",
+        f" {campaign.validation.duration:g} s (seeds from {campaign.validation.first})."
+        + (
+            " Disturbance: band-limited Gaussian noise, σ = d_max / 3, clipped at ±d_max."
+            if campaign.disturbance == "clipped"
+            else " Disturbance: band-limited Gaussian noise, σ = d_max / 3, not clipped."
+        ),
         threshold_rule(campaign)
         + f" Alarm when {campaign.persistence.k} of the last {campaign.persistence.n} cycles"
         " exceed. Methods: " + ", ".join(f"`{m}` ({METHOD_TITLES[m]})" for m in methods) + ".",

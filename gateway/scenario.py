@@ -155,6 +155,10 @@ class AdmissibleSet:
     command_amplitude: float = 1.0
     command_band_hz: tuple[float, float] = (0.05, 2.0)
     disturbance_bandwidth_hz: float = 20.0
+    # Band-limited Gaussian disturbance with sigma = d_max / 3, clipped at +-d_max (bounded as
+    # the paper's set C); False leaves the 0.27 % of samples beyond 3 sigma unclipped. The
+    # clip puts an atom at +-d_max (0.3 % of cycles), which a one-step innovation test reads.
+    disturbance_clipped: bool = True
 
     def __post_init__(self) -> None:
         low, high = self.command_band_hz
@@ -303,7 +307,7 @@ def _commands(
 
 
 def _disturbance(
-    n: int, dt: float, rng: np.random.Generator, bound: float, bandwidth_hz: float
+    n: int, dt: float, rng: np.random.Generator, bound: float, bandwidth_hz: float, clipped: bool
 ) -> FloatArray:
     import scipy.signal as sps  # noqa: PLC0415 (half a second to import; only here)
 
@@ -316,6 +320,8 @@ def _disturbance(
     std = float(np.std(coloured))
     if std > 0:
         coloured = coloured * (bound / 3.0 / std)
+    if not clipped:
+        return np.asarray(coloured, dtype=np.float64)
     return np.asarray(np.clip(coloured, -bound, bound), dtype=np.float64)
 
 
@@ -342,12 +348,18 @@ def generate(
     shape = (cycles, len(seeds), len(ids))
     u, d, f = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     jam, sensor, loss = np.zeros(shape, dtype=bool), np.zeros(shape), np.zeros(shape)
+    adm = scenario.admissible
     for r, seed in enumerate(seeds):
         for c, j in enumerate(ids):
             rng = np.random.default_rng([seed, j])
-            u[:, r, c] = _commands(t, rng, scenario.commands.get(j), scenario.admissible)
+            u[:, r, c] = _commands(t, rng, scenario.commands.get(j), adm)
             d[:, r, c] = _disturbance(
-                cycles, dt, rng, disturbance_bounds[j], scenario.admissible.disturbance_bandwidth_hz
+                cycles,
+                dt,
+                rng,
+                disturbance_bounds[j],
+                adm.disturbance_bandwidth_hz,
+                adm.disturbance_clipped,
             )
     if with_faults:
         for fault in scenario.faults:

@@ -77,6 +77,7 @@ def test_shipped_campaigns_parse_and_meet_the_grid(system: SystemConfig) -> None
         ({"methods": ["discrete", "svm"]}, "methods: expected names out of"),
         ({"onset": 5.0}, "onset: expected warmup <= onset < duration"),
         ({"colour": "red"}, r"unknown fields \['colour'\]"),
+        ({"disturbance": "pink"}, r"disturbance: expected one of \['clipped', 'gaussian'\]"),
         (
             {"seeds": {**TINY["seeds"], "validation": {"first": 1001, "count": 2}}},
             r"seeds not used by the calibration, got \[1001\]",
@@ -88,6 +89,19 @@ def test_bad_campaigns_say_what_was_expected(change: dict[str, Any], message: st
     data = {k: v for k, v in data.items() if v is not None}
     with pytest.raises(ConfigError, match=message):
         campaign_from_mapping(data)
+
+
+def test_every_unit_of_a_gaussian_campaign_draws_unclipped_disturbances(
+    system: SystemConfig,
+) -> None:
+    campaign = campaign_from_mapping({**TINY, "disturbance": "gaussian"})
+    units = [calibration_unit(campaign), *work_units(campaign, system)]
+    assert {u.scenario().admissible.disturbance_clipped for u in units} == {False}
+    assert {u.scenario().admissible.disturbance_clipped for u in work_units(_tiny(), system)} == {
+        True
+    }
+    # The digest tells the two apart: a resumed campaign never mixes them.
+    assert units[1].digest("x") != work_units(_tiny(), system)[0].digest("x")
 
 
 def test_unknown_system_is_refused(tmp_path: Path) -> None:

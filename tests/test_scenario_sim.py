@@ -7,7 +7,7 @@ import pytest
 
 from gateway.config import load_scenario
 from gateway.errors import ConfigError
-from gateway.scenario import FaultSpec, Scenario, Signals, generate
+from gateway.scenario import AdmissibleSet, FaultSpec, Scenario, Signals, generate
 from gateway.simulate import simulate
 from gateway.synthesis.design import FilterDesign
 from gateway.system import SystemConfig
@@ -27,6 +27,21 @@ def test_disturbances_are_admissible_and_reproducible(system: SystemConfig) -> N
     for c, j in enumerate(system.agent_ids):
         assert np.abs(a.d[:, :, c]).max() <= system.models[j].disturbance_bound
     assert np.abs(a.u).max() <= scenario.admissible.command_amplitude + 1e-12
+
+
+def test_unclipped_disturbance_is_the_same_noise_without_the_clip(system: SystemConfig) -> None:
+    bounds = _bounds(system)
+    clipped = generate(Scenario("c", duration=30.0), system.agent_ids, 1e-3, bounds, [1, 2])
+    gauss = Scenario("g", 30.0, admissible=AdmissibleSet(disturbance_clipped=False))
+    free = generate(gauss, system.agent_ids, 1e-3, bounds, [1, 2])
+    np.testing.assert_array_equal(free.u, clipped.u)
+    for c, j in enumerate(system.agent_ids):
+        bound = system.models[j].disturbance_bound
+        np.testing.assert_array_equal(np.clip(free.d[:, :, c], -bound, bound), clipped.d[:, :, c])
+        beyond = np.mean(np.abs(free.d[:, :, c]) > bound)
+        assert 5e-4 < beyond < 1e-2  # 3 sigma: 0.27 % for white Gaussian noise
+        # The clip is an atom: the clipped noise sits exactly on the bound that often.
+        assert np.mean(np.abs(clipped.d[:, :, c]) == bound) == beyond
 
 
 def test_fault_shapes() -> None:
