@@ -61,6 +61,26 @@ class UnitContext:
     false_alarm_target: float | None = None
     bands: Mapping[str, Bands] | None = None  # None: this is the calibration context
 
+    @classmethod
+    def for_campaign(
+        cls,
+        campaign: Campaign,
+        system: SystemConfig,
+        discrete: Mapping[int, FilterDesign],
+        paper: Mapping[int, FilterDesign] | None,
+    ) -> UnitContext:
+        """The calibration context of ``campaign`` (``paper`` dropped when it has no design)."""
+        return cls(
+            system=system,
+            methods=tuple(m for m in campaign.methods if m != "paper" or paper is not None),
+            discrete=discrete,
+            paper=paper,
+            warmup=campaign.warmup,
+            margin=campaign.margin,
+            persistence=campaign.persistence,
+            false_alarm_target=campaign.false_alarm_target,
+        )
+
     def fingerprint(self) -> str:
         designs: dict[str, Any] = {
             "discrete": {str(i): design_fingerprint(d) for i, d in self.discrete.items()}
@@ -307,17 +327,7 @@ def run_campaign(
     say: Note = note or (lambda _: None)
     show = progress or (lambda *_: None)
     discrete, paper, notes = _designs(campaign, system, out, say)
-    methods = tuple(m for m in campaign.methods if m != "paper" or paper is not None)
-    ctx = UnitContext(
-        system=system,
-        methods=methods,
-        discrete=discrete,
-        paper=paper,
-        warmup=campaign.warmup,
-        margin=campaign.margin,
-        persistence=campaign.persistence,
-        false_alarm_target=campaign.false_alarm_target,
-    )
+    ctx = UnitContext.for_campaign(campaign, system, discrete, paper)
     cal_results, ran, reused, complete = _execute(
         [calibration_unit(campaign)], ctx, executor, unit_dir, show, limit
     )

@@ -249,16 +249,7 @@ def test_campaign_target_rule_holds_on_its_own_calibration_runs(
         "seeds": {**TINY["seeds"], "calibration": {"first": 1000, "count": 8}},
     }
     campaign = campaign_from_mapping(data)
-    ctx = UnitContext(
-        system=system,
-        methods=campaign.methods,
-        discrete=designs,
-        paper=None,
-        warmup=campaign.warmup,
-        margin=campaign.margin,
-        persistence=campaign.persistence,
-        false_alarm_target=campaign.false_alarm_target,
-    )
+    ctx = UnitContext.for_campaign(campaign, system, designs, None)
     cal_unit = calibration_unit(campaign)
     cal = run_unit(cal_unit, ctx)
     hours = 8 * (4.0 - campaign.warmup) / 3600
