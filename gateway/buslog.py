@@ -189,27 +189,38 @@ def parse_candump_line(line: str) -> can.Message:
     }
     if extended and raw_id & CAN_ERR_FLAG:
         data = _hex_data(payload, 8, text)
-        return can.Message(is_error_frame=True, arbitration_id=raw_id & 0x1FFFFFFF,
-                           data=data, **common)
+        return can.Message(
+            is_error_frame=True, arbitration_id=raw_id & 0x1FFFFFFF, data=data, **common
+        )
     arbitration_id = raw_id & 0x1FFFFFFF
     if payload[:1] in ("R", "r"):
         dlc_text = payload[1:]
         if not (dlc_text == "" or (len(dlc_text) == 1 and dlc_text.isdigit())):
             raise ValueError(f"expected a remote frame 'R' or 'R<dlc>', got {payload!r}")
-        return can.Message(arbitration_id=arbitration_id, is_extended_id=extended,
-                           is_remote_frame=True, dlc=int(dlc_text or 0), **common)
+        return can.Message(
+            arbitration_id=arbitration_id,
+            is_extended_id=extended,
+            is_remote_frame=True,
+            dlc=int(dlc_text or 0),
+            **common,
+        )
     if payload.startswith("#"):
         flags_text, data_text = payload[1:2], payload[2:]
         if not flags_text or flags_text not in "0123456789ABCDEFabcdef":
             raise ValueError(f"expected CAN FD flags after '##', got {payload[:3]!r}")
         flags = int(flags_text, 16)
-        return can.Message(arbitration_id=arbitration_id, is_extended_id=extended, is_fd=True,
-                           bitrate_switch=bool(flags & 1), error_state_indicator=bool(flags & 2),
-                           data=_hex_data(data_text, 64, text), **common)
+        return can.Message(
+            arbitration_id=arbitration_id,
+            is_extended_id=extended,
+            is_fd=True,
+            bitrate_switch=bool(flags & 1),
+            error_state_indicator=bool(flags & 2),
+            data=_hex_data(data_text, 64, text),
+            **common,
+        )
     data_text = payload.partition("_")[0]  # candump -8 appends '_<dlc>' for a DLC above 8
     data = _hex_data(data_text, 8, text)
-    return can.Message(arbitration_id=arbitration_id, is_extended_id=extended, data=data,
-                       **common)
+    return can.Message(arbitration_id=arbitration_id, is_extended_id=extended, data=data, **common)
 
 
 def _hex_data(text: str, limit: int, line: str) -> bytes:
@@ -312,8 +323,11 @@ def _read_records(reader: Any, audit: LogAudit) -> Generator[can.Message, None, 
             except StopIteration:
                 break
             except Exception as exc:  # a malformed record: the rest of the file is lost
-                audit.bad(number + 1, f"expected a readable record, got {type(exc).__name__}:"
-                          f" {exc}; the rest of the file is not read")
+                audit.bad(
+                    number + 1,
+                    f"expected a readable record, got {type(exc).__name__}:"
+                    f" {exc}; the rest of the file is not read",
+                )
                 break
             number += 1
             if not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd) and (
@@ -333,11 +347,17 @@ def _check_blf(path: Path, reader: Any, read: int, audit: LogAudit) -> None:
     header_size: int = reader.file_size
     objects: int = reader.object_count
     if objects == 0 and read > 0:
-        audit.bad(read + 1, "expected a closed BLF, got a header that was never written back"
-                  " (the writer did not stop): its object count is 0")
+        audit.bad(
+            read + 1,
+            "expected a closed BLF, got a header that was never written back"
+            " (the writer did not stop): its object count is 0",
+        )
     elif header_size > size:
-        audit.bad(read + 1, f"expected {header_size} bytes (the BLF header's size), got {size}:"
-                  " the file was truncated")
+        audit.bad(
+            read + 1,
+            f"expected {header_size} bytes (the BLF header's size), got {size}:"
+            " the file was truncated",
+        )
     elif read < objects:
         audit.bad(read + 1, f"expected {objects} objects (the BLF header's count), read {read}")
 

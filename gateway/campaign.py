@@ -102,9 +102,7 @@ class Campaign:
             )
         target = self.false_alarm_target
         if target is not None and not (math.isfinite(target) and target > 0):
-            raise ConfigError(
-                f"false_alarm_target: expected alarms per hour > 0, got {target!r}"
-            )
+            raise ConfigError(f"false_alarm_target: expected alarms per hour > 0, got {target!r}")
 
     def calibration_hours(self) -> float:
         """Fault-free hours of the calibration runs after the warm-up."""

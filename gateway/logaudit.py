@@ -160,9 +160,7 @@ class LogAudit:
             self._foreign.add(where, f"expected an id of the DBC, got {shown}")
         if self._last is not None:
             if timestamp < self._last:
-                self._reversals.add(
-                    where, f"timestamp {timestamp:.6f} after {self._last:.6f}"
-                )
+                self._reversals.add(where, f"timestamp {timestamp:.6f} after {self._last:.6f}")
             elif timestamp == self._last:
                 self._duplicates.add(where, f"timestamp {timestamp:.6f} again")
         self._last = timestamp

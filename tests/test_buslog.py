@@ -114,8 +114,15 @@ def test_a_size_limit_rotates_the_log(tmp_path: Path) -> None:
 def test_a_demo_writes_the_log_where_asked_or_not_at_all(
     recorded: RecordedRun, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    args = ["demo", "--scenario", str(tmp_path / "s.yaml"), "--design", str(recorded.design),
-            "--thresholds", str(recorded.thresholds)]
+    args = [
+        "demo",
+        "--scenario",
+        str(tmp_path / "s.yaml"),
+        "--design",
+        str(recorded.design),
+        "--thresholds",
+        str(recorded.thresholds),
+    ]
     (tmp_path / "s.yaml").write_text("name: tiny\nduration: 0.3\nseed: 1\n")
     assert main([*args, "--out-dir", str(tmp_path / "a"), "--log", str(tmp_path / "a.blf")]) == 0
     assert main([*args, "--out-dir", str(tmp_path / "b"), "--no-log"]) == 0
@@ -242,13 +249,19 @@ def test_python_can_reads_converts_and_plays_our_log(recorded: RecordedRun, tmp_
     converted = tmp_path / "head.asc"
     done = subprocess.run(
         [sys.executable, "-m", "can.logconvert", str(head), str(converted)],
-        capture_output=True, text=True, timeout=60, check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert done.returncode == 0, done.stderr
     assert content(list(can.LogReader(converted))) == content(list(can.LogReader(head)))
     played = subprocess.run(
         [sys.executable, "-m", "can.player", "-i", "virtual", "-c", "player", str(head)],
-        capture_output=True, text=True, timeout=60, check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert played.returncode == 0, played.stderr
 
@@ -257,12 +270,24 @@ def test_cantools_decodes_our_candump_log_with_the_dbc(recorded: RecordedRun) ->
     head = "".join(recorded.log.read_text().splitlines(keepends=True)[:2000])
     done = subprocess.run(
         [sys.executable, "-m", "cantools", "decode", str(default_dbc_path())],
-        input=head, capture_output=True, text=True, timeout=60, check=False,
+        input=head,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert done.returncode == 0, done.stderr
     out = done.stdout
-    for name in ("FCC_Command(", "ECU_Position_1(", "GW_Status_3(", "GW_Residual_2(",
-                 "Cycle:", "U1:", "Position:", "State_A1: NOT_READY"):
+    for name in (
+        "FCC_Command(",
+        "ECU_Position_1(",
+        "GW_Status_3(",
+        "GW_Residual_2(",
+        "Cycle:",
+        "U1:",
+        "Position:",
+        "State_A1: NOT_READY",
+    ):
         assert name in out, name
     assert out.count(" R ::\n") == 2000  # every line decoded
 
@@ -295,13 +320,26 @@ def test_logs_of_other_tools_replay_to_the_live_verdicts(
             for m in messages:
                 logger.on_message_received(m)
     out = tmp_path / "replay.log"
-    code = main(["replay", str(path), "--design", str(recorded.design), "--thresholds",
-                 str(recorded.thresholds), "--out", str(out)])
+    code = main(
+        [
+            "replay",
+            str(path),
+            "--design",
+            str(recorded.design),
+            "--thresholds",
+            str(recorded.thresholds),
+            "--out",
+            str(out),
+        ]
+    )
     text = capsys.readouterr().out
     assert code == 0, text
     assert "no problem found" in text
-    live = [(i, d) for i, d in ((m.arbitration_id, bytes(m.data)) for m in messages)
-            if i in (0x121, 0x122, 0x123)]
+    live = [
+        (i, d)
+        for i, d in ((m.arbitration_id, bytes(m.data)) for m in messages)
+        if i in (0x121, 0x122, 0x123)
+    ]
     replayed = _status(out)
     for fid in (0x121, 0x122, 0x123):
         assert [d for i, d in replayed if i == fid] == [d for i, d in live if i == fid]

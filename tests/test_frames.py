@@ -48,23 +48,60 @@ RESIDUAL_LSB = 1e-4
 # name: (id, sender, cycle ms, {signal: (start bit, length, signed)}), from the specification.
 COUNTERS = {"CRC": (0, 8, False), "Alive": (8, 4, False)}
 LAYOUT: dict[str, tuple[int, str, int, dict[str, tuple[int, int, bool]]]] = {
-    "FCC_Command": (0x100, "FCC", 1, {
-        **COUNTERS, "Cycle": (12, 12, False),
-        "U1": (24, 13, True), "U2": (37, 13, True), "U3": (50, 13, True),
-    }),
-    **{f"ECU_Position_{q}": (0x110 + q, f"ECU_{q}", 1, {
-        **COUNTERS, "Status": (12, 4, False), "Cycle": (16, 12, False),
-        "Position": (32, 32, True),
-    }) for q in AGENTS},
-    **{f"GW_Status_{q}": (0x120 + q, f"GW_{q}", 10, {
-        **COUNTERS, "Cycle": (12, 12, False),
-        **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in range(1, 7)},
-        "FaultMask": (42, 6, False),
-    }) for q in AGENTS},
-    **{f"GW_Residual_{q}": (0x130 + q, f"GW_{q}", 10, {
-        "Cycle": (0, 12, False),
-        "R1": (12, 16, True), "R2": (28, 16, True), "R3": (44, 16, True),
-    }) for q in AGENTS},
+    "FCC_Command": (
+        0x100,
+        "FCC",
+        1,
+        {
+            **COUNTERS,
+            "Cycle": (12, 12, False),
+            "U1": (24, 13, True),
+            "U2": (37, 13, True),
+            "U3": (50, 13, True),
+        },
+    ),
+    **{
+        f"ECU_Position_{q}": (
+            0x110 + q,
+            f"ECU_{q}",
+            1,
+            {
+                **COUNTERS,
+                "Status": (12, 4, False),
+                "Cycle": (16, 12, False),
+                "Position": (32, 32, True),
+            },
+        )
+        for q in AGENTS
+    },
+    **{
+        f"GW_Status_{q}": (
+            0x120 + q,
+            f"GW_{q}",
+            10,
+            {
+                **COUNTERS,
+                "Cycle": (12, 12, False),
+                **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in range(1, 7)},
+                "FaultMask": (42, 6, False),
+            },
+        )
+        for q in AGENTS
+    },
+    **{
+        f"GW_Residual_{q}": (
+            0x130 + q,
+            f"GW_{q}",
+            10,
+            {
+                "Cycle": (0, 12, False),
+                "R1": (12, 16, True),
+                "R2": (28, 16, True),
+                "R3": (44, 16, True),
+            },
+        )
+        for q in AGENTS
+    },
 }
 CRC_FRAMES = [name for name in LAYOUT if not name.startswith("GW_Residual")]
 
@@ -124,8 +161,7 @@ def test_dbc_loads_strictly_with_the_specified_layout(
     db: cantools.database.can.Database,
 ) -> None:
     assert sorted(m.name for m in db.messages) == sorted(LAYOUT)
-    assert [n.name for n in db.nodes] == ["FCC", "ECU_1", "ECU_2", "ECU_3", "GW_1", "GW_2",
-                                          "GW_3"]
+    assert [n.name for n in db.nodes] == ["FCC", "ECU_1", "ECU_2", "ECU_3", "GW_1", "GW_2", "GW_3"]
     assert db.dbc is not None
     assert db.dbc.attributes["BusType"].value == "CAN"
     assert db.dbc.attributes["Baudrate"].value == 1_000_000
@@ -161,18 +197,29 @@ def test_dbc_scaling_ranges_and_value_tables(db: cantools.database.can.Database)
         assert position.unit == "pos"
         status = db.get_message_by_name(f"ECU_Position_{q}").get_signal_by_name("Status")
         assert {int(k): str(v) for k, v in (status.choices or {}).items()} == {
-            0: "OK", 1: "DEGRADED", 2: "FAILED"}
+            0: "OK",
+            1: "DEGRADED",
+            2: "FAILED",
+        }
         for s in range(1, 7):
             state = db.get_message_by_name(f"GW_Status_{q}").get_signal_by_name(f"State_A{s}")
             assert {int(k): str(v) for k, v in (state.choices or {}).items()} == {
-                0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID",
-                7: "NOT_MONITORED"}
+                0: "OK",
+                1: "FAULT",
+                2: "COMM_LOST",
+                3: "NOT_READY",
+                4: "DATA_INVALID",
+                7: "NOT_MONITORED",
+            }
 
 
 def test_cantools_dump_prints_the_dbc() -> None:
     result = subprocess.run(
         [sys.executable, "-m", "cantools", "dump", str(DBC)],
-        capture_output=True, text=True, timeout=120, check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
@@ -201,8 +248,13 @@ def test_crc8_check_value_and_autosar_vectors() -> None:
     assert crc8_j1850(b"123456789") == 0x4B
     # AUTOSAR SWS CRC Library, Crc_CalculateCRC8 (SAE J1850) test vectors.
     vectors = {
-        "00000000": 0x59, "F20183": 0x37, "0FAA0055": 0x79, "00FF5511": 0xB8,
-        "332255AABBCCDDEEFF": 0xCB, "926B55": 0x8C, "FFFFFFFF": 0x74,
+        "00000000": 0x59,
+        "F20183": 0x37,
+        "0FAA0055": 0x79,
+        "00FF5511": 0xB8,
+        "332255AABBCCDDEEFF": 0xCB,
+        "926B55": 0x8C,
+        "FFFFFFFF": 0x74,
     }
     for text, crc in vectors.items():
         assert crc8_j1850(bytes.fromhex(text)) == crc, text
@@ -243,8 +295,9 @@ def test_command_round_trip(codec: FrameCodec, db: cantools.database.can.Databas
         for q in AGENTS:
             assert abs(frame.commands[q] - commands[q]) <= half_lsb(COMMAND_LSB)
             assert frame.commands[q] == pytest.approx(decoded[f"U{q}"], abs=1e-15)
-    assert codec.decode(codec.encode_command(0, 0, {1: 0.5, 2: -0.25, 3: 1.0}).message) == \
-        CommandFrame(cycle=0, alive=0, commands={1: 0.5, 2: -0.25, 3: 1.0})
+    assert codec.decode(
+        codec.encode_command(0, 0, {1: 0.5, 2: -0.25, 3: 1.0}).message
+    ) == CommandFrame(cycle=0, alive=0, commands={1: 0.5, 2: -0.25, 3: 1.0})
 
 
 def test_position_round_trip(codec: FrameCodec, db: cantools.database.can.Database) -> None:
@@ -259,7 +312,11 @@ def test_position_round_trip(codec: FrameCodec, db: cantools.database.can.Databa
             frame = codec.decode(encoded.message)
             assert isinstance(frame, PositionFrame)
             assert (frame.agent, frame.cycle, frame.alive, frame.status) == (
-                q, n % 4096, (n + 1) % 16, status)
+                q,
+                n % 4096,
+                (n + 1) % 16,
+                status,
+            )
             assert abs(frame.position - position) <= half_lsb(lsb)
             decoded = reference(db, 0x110 + q, encoded.message.data)
             assert decoded["Position"] == pytest.approx(frame.position, rel=1e-15, abs=0)
@@ -273,12 +330,17 @@ def test_status_round_trip(codec: FrameCodec, db: cantools.database.can.Database
             encoded = codec.encode_status(q, 4095, 15, states)
             frame = codec.decode(encoded.message)
             assert isinstance(frame, StatusFrame)
-            expected_mask = sum(1 << (s - 1) for s, v in states.items()
-                                if v == AgentState.FAULT)
+            expected_mask = sum(1 << (s - 1) for s, v in states.items() if v == AgentState.FAULT)
             assert frame == StatusFrame(
-                agent=q, cycle=4095, alive=15,
-                states={**states, 4: AgentState.NOT_MONITORED, 5: AgentState.NOT_MONITORED,
-                        6: AgentState.NOT_MONITORED},
+                agent=q,
+                cycle=4095,
+                alive=15,
+                states={
+                    **states,
+                    4: AgentState.NOT_MONITORED,
+                    5: AgentState.NOT_MONITORED,
+                    6: AgentState.NOT_MONITORED,
+                },
                 fault_mask=expected_mask,
             )
             decoded = reference(db, 0x120 + q, encoded.message.data)
@@ -287,7 +349,8 @@ def test_status_round_trip(codec: FrameCodec, db: cantools.database.can.Database
     # A mask that agrees with the states is accepted as given.
     msg = codec.encode_status(1, 0, 0, {1: AgentState.OK, 2: AgentState.FAULT}, 0b10).message
     assert codec.decode(msg) == codec.decode(
-        codec.encode_status(1, 0, 0, {1: AgentState.OK, 2: AgentState.FAULT}).message)
+        codec.encode_status(1, 0, 0, {1: AgentState.OK, 2: AgentState.FAULT}).message
+    )
 
 
 def test_residual_round_trip(codec: FrameCodec, db: cantools.database.can.Database) -> None:
@@ -314,8 +377,7 @@ def test_decode_of_frames_packed_by_hand(codec: FrameCodec) -> None:
     data = pack("ECU_Position_2", {"Alive": 9, "Status": 1, "Cycle": 4000, "Position": -12345})
     frame = codec.decode(message(0x112, data))
     assert isinstance(frame, PositionFrame)
-    assert (frame.agent, frame.cycle, frame.alive, frame.status) == (
-        2, 4000, 9, EcuStatus.DEGRADED)
+    assert (frame.agent, frame.cycle, frame.alive, frame.status) == (2, 4000, 9, EcuStatus.DEGRADED)
     assert frame.position == pytest.approx(-12345e-11, rel=1e-15)
     data = pack("FCC_Command", {"Alive": 1, "Cycle": 2, "U1": 3000, "U2": -1500, "U3": 4095})
     frame = codec.decode(message(0x100, data))
@@ -358,8 +420,7 @@ def test_saturated_position_is_clamped_and_flagged(codec: FrameCodec) -> None:
         assert frame.position == pytest.approx(expected, rel=1e-15)
     # Within half an LSB beyond the maximum is quantisation, not saturation.
     assert codec.encode_position(2, 1, 1, EcuStatus.OK, limit + 0.4 * lsb).clamped == ()
-    assert codec.encode_position(2, 1, 1, EcuStatus.OK, limit + 0.6 * lsb).clamped == (
-        "Position",)
+    assert codec.encode_position(2, 1, 1, EcuStatus.OK, limit + 0.6 * lsb).clamped == ("Position",)
 
 
 def test_clamped_commands_and_residuals_are_named(codec: FrameCodec) -> None:
@@ -397,9 +458,11 @@ def valid_frames(codec: FrameCodec) -> dict[str, can.Message]:
     frames = {"FCC_Command": codec.encode_command(77, 5, {1: 0.3, 2: -0.7, 3: 1.1}).message}
     for q in AGENTS:
         frames[f"ECU_Position_{q}"] = codec.encode_position(
-            q, 77, 5, EcuStatus.DEGRADED, -1234.5 * POSITION_LSB[q]).message
+            q, 77, 5, EcuStatus.DEGRADED, -1234.5 * POSITION_LSB[q]
+        ).message
         frames[f"GW_Status_{q}"] = codec.encode_status(
-            q, 77, 5, {1: AgentState.FAULT, 2: AgentState.COMM_LOST, 3: AgentState.OK}).message
+            q, 77, 5, {1: AgentState.FAULT, 2: AgentState.COMM_LOST, 3: AgentState.OK}
+        ).message
         frames[f"GW_Residual_{q}"] = codec.encode_residual(q, 77, (0.1, -0.2, 0.3)).message
     return frames
 
@@ -446,10 +509,32 @@ def test_out_of_range_raw_values_are_range_errors(codec: FrameCodec) -> None:
         ("ECU_Position_2", {**base, "Status": 3, "Position": 0}, "Status"),
         ("ECU_Position_3", {**base, "Status": 15, "Position": 0}, "Status"),
         ("FCC_Command", {**base, "U1": 0, "U2": -4096, "U3": 0}, "U2"),
-        ("GW_Status_1", {**base, "State_A1": 5, "State_A2": 7, "State_A3": 7, "State_A4": 7,
-                         "State_A5": 7, "State_A6": 7}, "State_A1"),
-        ("GW_Status_3", {**base, "State_A1": 0, "State_A2": 0, "State_A3": 0, "State_A4": 0,
-                         "State_A5": 0, "State_A6": 6}, "State_A6"),
+        (
+            "GW_Status_1",
+            {
+                **base,
+                "State_A1": 5,
+                "State_A2": 7,
+                "State_A3": 7,
+                "State_A4": 7,
+                "State_A5": 7,
+                "State_A6": 7,
+            },
+            "State_A1",
+        ),
+        (
+            "GW_Status_3",
+            {
+                **base,
+                "State_A1": 0,
+                "State_A2": 0,
+                "State_A3": 0,
+                "State_A4": 0,
+                "State_A5": 0,
+                "State_A6": 6,
+            },
+            "State_A6",
+        ),
         ("GW_Residual_2", {"Cycle": 2, "R1": 0, "R2": 0, "R3": -(2**15)}, "R3"),
     ]
     for name, raws, signal in crafted:
@@ -465,8 +550,14 @@ def test_out_of_range_raw_values_are_range_errors(codec: FrameCodec) -> None:
 
 
 def test_fault_mask_contradicting_the_states_is_a_format_error(codec: FrameCodec) -> None:
-    states = {"State_A1": 1, "State_A2": 0, "State_A3": 0, "State_A4": 7, "State_A5": 7,
-              "State_A6": 7}
+    states = {
+        "State_A1": 1,
+        "State_A2": 0,
+        "State_A3": 0,
+        "State_A4": 7,
+        "State_A5": 7,
+        "State_A6": 7,
+    }
     good = pack("GW_Status_2", {"Alive": 0, "Cycle": 0, **states, "FaultMask": 0b000001})
     frame = codec.decode(message(0x122, good))
     assert isinstance(frame, StatusFrame) and frame.fault_mask == 1
@@ -477,8 +568,7 @@ def test_fault_mask_contradicting_the_states_is_a_format_error(codec: FrameCodec
 
 def test_remote_fd_and_error_frames_are_format_errors(codec: FrameCodec) -> None:
     good = valid_frames(codec)["ECU_Position_1"]
-    remote = can.Message(arbitration_id=0x111, is_extended_id=False, is_remote_frame=True,
-                         dlc=8)
+    remote = can.Message(arbitration_id=0x111, is_extended_id=False, is_remote_frame=True, dlc=8)
     assert "remote frame" in str(expect_bad(codec, remote, "format"))
     fd = can.Message(arbitration_id=0x111, is_extended_id=False, is_fd=True, data=good.data)
     assert "CAN FD" in str(expect_bad(codec, fd, "format"))
@@ -492,8 +582,7 @@ def test_foreign_traffic_decodes_to_none(codec: FrameCodec) -> None:
         assert codec.decode(message(frame_id, bytes(3))) is None
     # Same number, 29-bit id: a different frame.
     data = valid_frames(codec)["ECU_Position_1"].data
-    assert codec.decode(can.Message(arbitration_id=0x111, is_extended_id=True, data=data)) \
-        is None
+    assert codec.decode(can.Message(arbitration_id=0x111, is_extended_id=True, data=data)) is None
     # A codec for agent 1 only does not handle agent 2's frames.
     single = FrameCodec(DBC, (1,))
     assert single.decode(valid_frames(codec)["ECU_Position_2"]) is None
@@ -553,8 +642,9 @@ def test_bad_dbc_files_are_config_errors(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot read"):
         FrameCodec(tmp_path / "absent.dbc")
     # Overlapping signals: only a strict load rejects them.
-    path = edited_dbc(tmp_path, r"^( SG_ Alive : )8(\|4@1\+ \(1,0\) \[0\|15\] \"\" ECU_1)",
-                      r"\g<1>4\2")
+    path = edited_dbc(
+        tmp_path, r"^( SG_ Alive : )8(\|4@1\+ \(1,0\) \[0\|15\] \"\" ECU_1)", r"\g<1>4\2"
+    )
     with pytest.raises(ConfigError, match="not a valid strict DBC"):
         FrameCodec(path)
     # A value table that disagrees with the code's states.

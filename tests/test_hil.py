@@ -98,9 +98,7 @@ def test_status_frames_show_faults_detected_and_isolated(
     thresholds: Thresholds,
     tmp_path: Path,
 ) -> None:
-    _, tap = _run(
-        system, designs, thresholds, SHORT, record_dir=tmp_path, recording_id="test-rec"
-    )
+    _, tap = _run(system, designs, thresholds, SHORT, record_dir=tmp_path, recording_id="test-rec")
     for gateway in (1, 2, 3):
         a1 = tap.states(gateway, 1)
         a2 = tap.states(gateway, 2)

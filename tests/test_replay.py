@@ -99,8 +99,21 @@ def run_replay(
 def clean(recorded: RecordedRun, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The replay output log of the clean recording."""
     out = tmp_path_factory.mktemp("clean") / "replay.log"
-    assert main(["replay", str(recorded.log), "--design", str(recorded.design),
-                 "--thresholds", str(recorded.thresholds), "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "replay",
+                str(recorded.log),
+                "--design",
+                str(recorded.design),
+                "--thresholds",
+                str(recorded.thresholds),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -127,8 +140,10 @@ def test_replayed_status_frames_equal_the_live_ones_cycle_for_cycle(
     # Not vacuous: both faults are in those frames, detected within 20 ms, nothing before.
     found = faults(out)
     for gateway in (1, 2, 3):
-        first = {a: min((c for g, a2, c in found if g == gateway and a2 == a), default=None)
-                 for a in (1, 2, 3)}
+        first = {
+            a: min((c for g, a2, c in found if g == gateway and a2 == a), default=None)
+            for a in (1, 2, 3)
+        }
         assert first[1] is not None and 2000 <= first[1] < 2020
         assert first[3] is not None and 3200 <= first[3] < 3220
         assert first[2] is None
@@ -166,8 +181,20 @@ def test_a_replay_can_use_other_thresholds(
     path = tmp_path / "wide.json"
     save_thresholds(path, wide)
     out = tmp_path / "wide.log"
-    code = main(["replay", str(recorded.log), "--design", str(recorded.design),
-                 "--thresholds", str(path), "--out", str(out), "--agent", "1"])
+    code = main(
+        [
+            "replay",
+            str(recorded.log),
+            "--design",
+            str(recorded.design),
+            "--thresholds",
+            str(path),
+            "--out",
+            str(out),
+            "--agent",
+            "1",
+        ]
+    )
     capsys.readouterr()
     assert code == 0
     assert faults(out) == set()
@@ -268,9 +295,7 @@ def test_foreign_traffic_and_malformed_lines_are_counted_and_ignored(
             first_bad = first_bad or len(out) - 1
     inserted = sum(1 for k in range(len(lines)) if k % 500 == 100)
     text, replayed = _replay_lines(recorded, out, tmp_path, capsys)
-    assert (
-        f"{4 * inserted} frames with ids not in the DBC; first at line {first_foreign}" in text
-    )
+    assert f"{4 * inserted} frames with ids not in the DBC; first at line {first_foreign}" in text
     assert f"{2 * inserted} unreadable (not replayed); first at line {first_bad}" in text
     assert status_frames(replayed) == status_frames(clean)
 
@@ -350,12 +375,34 @@ def test_to_bus_plays_the_fcc_and_ecu_frames_at_recorded_timing(
     listener = can.Bus(interface="virtual", channel=channel)
     try:
         started = time.perf_counter()
-        code = main(["replay", str(tmp_path / "head.log"), "--to-bus", "--interface", "virtual",
-                     "--channel", channel])
+        code = main(
+            [
+                "replay",
+                str(tmp_path / "head.log"),
+                "--to-bus",
+                "--interface",
+                "virtual",
+                "--channel",
+                channel,
+            ]
+        )
         elapsed = time.perf_counter() - started
         got = _drain(listener)
-        assert main(["replay", str(tmp_path / "head.log"), "--to-bus", "--all-frames",
-                     "--interface", "virtual", "--channel", channel]) == 0
+        assert (
+            main(
+                [
+                    "replay",
+                    str(tmp_path / "head.log"),
+                    "--to-bus",
+                    "--all-frames",
+                    "--interface",
+                    "virtual",
+                    "--channel",
+                    channel,
+                ]
+            )
+            == 0
+        )
         everything = _drain(listener)
     finally:
         listener.shutdown()
@@ -426,9 +473,23 @@ def test_a_node_log_is_complete_after_sigterm_or_sigint(
 ) -> None:
     path = tmp_path / f"fcc{suffix}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gateway", "fcc", "--interface", "virtual", "--channel", "x",
-         "--log", str(path), "--cycles", "100000"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "gateway",
+            "fcc",
+            "--interface",
+            "virtual",
+            "--channel",
+            "x",
+            "--log",
+            str(path),
+            "--cycles",
+            "100000",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         deadline = time.monotonic() + 30

@@ -527,8 +527,15 @@ class FrameCodec:
         message = self._message("FCC_Command")
         fields = [self._counter(message, "Alive"), self._counter(message, "Cycle")]
         fields += [self._field(message, f"U{q}") for q in self.agents]
-        return _Layout(message.name, message.frame_id, "command", None,
-                       self._crc_register(message), tuple(fields), self.agents)
+        return _Layout(
+            message.name,
+            message.frame_id,
+            "command",
+            None,
+            self._crc_register(message),
+            tuple(fields),
+            self.agents,
+        )
 
     def _compile_position(self, agent: int) -> _Layout:
         message = self._message(f"ECU_Position_{agent}")
@@ -538,8 +545,15 @@ class FrameCodec:
             self._counter(message, "Cycle"),
             self._field(message, "Position"),
         )
-        return _Layout(message.name, message.frame_id, "position", agent,
-                       self._crc_register(message), fields, ())
+        return _Layout(
+            message.name,
+            message.frame_id,
+            "position",
+            agent,
+            self._crc_register(message),
+            fields,
+            (),
+        )
 
     def _compile_status(self, agent: int) -> _Layout:
         message = self._message(f"GW_Status_{agent}")
@@ -553,8 +567,15 @@ class FrameCodec:
                 f" (one per state slot), got {mask.mask.bit_length()}"
             )
         fields.append(mask)
-        return _Layout(message.name, message.frame_id, "status", agent,
-                       self._crc_register(message), tuple(fields), slots)
+        return _Layout(
+            message.name,
+            message.frame_id,
+            "status",
+            agent,
+            self._crc_register(message),
+            tuple(fields),
+            slots,
+        )
 
     def _compile_residual(self, agent: int) -> _Layout:
         message = self._message(f"GW_Residual_{agent}")
@@ -568,8 +589,9 @@ class FrameCodec:
             )
         fields = [self._counter(message, "Cycle")]
         fields += [self._field(message, f"R{n}") for n in slots]
-        return _Layout(message.name, message.frame_id, "residual", agent, None,
-                       tuple(fields), slots)
+        return _Layout(
+            message.name, message.frame_id, "residual", agent, None, tuple(fields), slots
+        )
 
     # --- lookups -----------------------------------------------------------------------
 
@@ -622,8 +644,7 @@ class FrameCodec:
             arbitration_id=layout.frame_id, is_extended_id=False, dlc=DATA_LENGTH, data=data
         )
 
-    def _physical(self, layout: _Layout, field: _Field, value: float,
-                  clamped: list[str]) -> int:
+    def _physical(self, layout: _Layout, field: _Field, value: float, clamped: list[str]) -> int:
         x = (value - field.offset) / field.scale
         # Within half an LSB of the range the sent value is as close as quantisation allows:
         # only beyond that is the value reported as clamped.
@@ -636,14 +657,22 @@ class FrameCodec:
                 clamped.append(field.name)
             return field.raw_min
         if math.isnan(x):
-            raise BadFrameError("range", layout.name, layout.frame_id,
-                                f"{field.name}: expected a number, got {value!r}")
+            raise BadFrameError(
+                "range",
+                layout.name,
+                layout.frame_id,
+                f"{field.name}: expected a number, got {value!r}",
+            )
         return round(x)
 
     def _code(self, layout: _Layout, field: _Field, value: int) -> int:
         if field.choices is not None and value not in field.choices:
-            raise BadFrameError("range", layout.name, layout.frame_id,
-                                f"{field.name}: expected {field.describe_range()}, got {value!r}")
+            raise BadFrameError(
+                "range",
+                layout.name,
+                layout.frame_id,
+                f"{field.name}: expected {field.describe_range()}, got {value!r}",
+            )
         return int(value)
 
     def encode_command(self, cycle: int, alive: int, commands: Mapping[int, float]) -> Encoded:
@@ -669,14 +698,19 @@ class FrameCodec:
         """
         layout = self._layouts[self._ids[("command", None)]]
         if len(commands) != len(layout.slots) or any(q not in commands for q in layout.slots):
-            raise BadFrameError("format", layout.name, layout.frame_id,
-                                f"expected commands for agents {list(layout.slots)},"
-                                f" got {sorted(commands)}")
+            raise BadFrameError(
+                "format",
+                layout.name,
+                layout.frame_id,
+                f"expected commands for agents {list(layout.slots)}, got {sorted(commands)}",
+            )
         fields = layout.fields
         clamped: list[str] = []
         raws = [alive, cycle]
-        raws += [self._physical(layout, fields[2 + i], commands[q], clamped)
-                 for i, q in enumerate(layout.slots)]
+        raws += [
+            self._physical(layout, fields[2 + i], commands[q], clamped)
+            for i, q in enumerate(layout.slots)
+        ]
         return Encoded(self._pack(layout, raws), tuple(clamped))
 
     def encode_position(
@@ -710,8 +744,12 @@ class FrameCodec:
         layout = self._layout("position", agent)
         _, f_status, _, f_position = layout.fields
         clamped: list[str] = []
-        raws = (alive, self._code(layout, f_status, status), cycle,
-                self._physical(layout, f_position, position, clamped))
+        raws = (
+            alive,
+            self._code(layout, f_status, status),
+            cycle,
+            self._physical(layout, f_position, position, clamped),
+        )
         return Encoded(self._pack(layout, raws), tuple(clamped))
 
     def encode_status(
@@ -755,15 +793,21 @@ class FrameCodec:
             try:
                 index = layout.slots.index(q)
             except ValueError:
-                raise BadFrameError("range", layout.name, layout.frame_id,
-                                    f"states: expected agent slots {list(layout.slots)},"
-                                    f" got {q!r}") from None
+                raise BadFrameError(
+                    "range",
+                    layout.name,
+                    layout.frame_id,
+                    f"states: expected agent slots {list(layout.slots)}, got {q!r}",
+                ) from None
             values[index] = self._code(layout, fields[2 + index], state)
         derived = _fault_mask(layout.slots, values)
         if fault_mask is not None and fault_mask != derived:
-            raise BadFrameError("format", layout.name, layout.frame_id,
-                                f"FaultMask: expected {derived:#08b} from the states,"
-                                f" got {fault_mask:#08b}")
+            raise BadFrameError(
+                "format",
+                layout.name,
+                layout.frame_id,
+                f"FaultMask: expected {derived:#08b} from the states, got {fault_mask:#08b}",
+            )
         return Encoded(self._pack(layout, [alive, cycle, *values, derived]), ())
 
     def residual_capacity(self, agent: int) -> int:
@@ -796,14 +840,19 @@ class FrameCodec:
         """
         layout = self._layout("residual", agent)
         if len(residuals) > len(layout.slots):
-            raise BadFrameError("format", layout.name, layout.frame_id,
-                                f"expected at most {len(layout.slots)} residual components,"
-                                f" got {len(residuals)}")
+            raise BadFrameError(
+                "format",
+                layout.name,
+                layout.frame_id,
+                f"expected at most {len(layout.slots)} residual components, got {len(residuals)}",
+            )
         fields = layout.fields
         clamped: list[str] = []
         raws = [cycle]
-        raws += [self._physical(layout, fields[1 + n], value, clamped)
-                 for n, value in enumerate(residuals)]
+        raws += [
+            self._physical(layout, fields[1 + n], value, clamped)
+            for n, value in enumerate(residuals)
+        ]
         raws += [0] * (len(layout.slots) - len(residuals))
         return Encoded(self._pack(layout, raws), tuple(clamped))
 
@@ -833,8 +882,12 @@ class FrameCodec:
             module docstring).
         """
         if msg.is_error_frame:
-            raise BadFrameError("format", "error frame", msg.arbitration_id,
-                                "expected a data frame, got an error frame")
+            raise BadFrameError(
+                "format",
+                "error frame",
+                msg.arbitration_id,
+                "expected a data frame, got an error frame",
+            )
         if msg.is_extended_id:
             return None
         entry = self._decoders.get(msg.arbitration_id)
@@ -843,37 +896,53 @@ class FrameCodec:
         layout, build = entry
         if msg.is_remote_frame or msg.is_fd:
             seen = "a remote frame" if msg.is_remote_frame else "a CAN FD frame"
-            raise BadFrameError("format", layout.name, layout.frame_id,
-                                f"expected a classic data frame, got {seen}")
+            raise BadFrameError(
+                "format", layout.name, layout.frame_id, f"expected a classic data frame, got {seen}"
+            )
         data = msg.data
         if msg.dlc != DATA_LENGTH or len(data) != DATA_LENGTH:
-            raise BadFrameError("length", layout.name, layout.frame_id,
-                                f"expected DLC 8, got DLC {msg.dlc} with {len(data)} data bytes")
+            raise BadFrameError(
+                "length",
+                layout.name,
+                layout.frame_id,
+                f"expected DLC 8, got DLC {msg.dlc} with {len(data)} data bytes",
+            )
         if layout.crc_register is not None:
             crc = _crc8_update(layout.crc_register, data[1:]) ^ _CRC8_XOROUT
             if crc != data[0]:
-                raise BadFrameError("crc", layout.name, layout.frame_id,
-                                    f"expected CRC 0x{crc:02X}, got 0x{data[0]:02X}")
+                raise BadFrameError(
+                    "crc",
+                    layout.name,
+                    layout.frame_id,
+                    f"expected CRC 0x{crc:02X}, got 0x{data[0]:02X}",
+                )
         word = int.from_bytes(data, "little")
         raws = []
         for field in layout.fields:
             raw = (word >> field.start) & field.mask
             if raw & field.sign_bit:
                 raw -= field.mask + 1
-            if raw < field.raw_min or raw > field.raw_max or (
-                field.choices is not None and raw not in field.choices
+            if (
+                raw < field.raw_min
+                or raw > field.raw_max
+                or (field.choices is not None and raw not in field.choices)
             ):
-                raise BadFrameError("range", layout.name, layout.frame_id,
-                                    f"{field.name}: expected a raw value in"
-                                    f" {field.describe_range()}, got {raw}")
+                raise BadFrameError(
+                    "range",
+                    layout.name,
+                    layout.frame_id,
+                    f"{field.name}: expected a raw value in {field.describe_range()}, got {raw}",
+                )
             raws.append(raw)
         return build(layout, raws)
 
     @staticmethod
     def _build_command(layout: _Layout, raws: list[int]) -> Frame:
         fields = layout.fields
-        commands = {q: raws[2 + i] * fields[2 + i].scale + fields[2 + i].offset
-                    for i, q in enumerate(layout.slots)}
+        commands = {
+            q: raws[2 + i] * fields[2 + i].scale + fields[2 + i].offset
+            for i, q in enumerate(layout.slots)
+        }
         return CommandFrame(cycle=raws[1], alive=raws[0], commands=commands)
 
     @staticmethod
@@ -894,19 +963,25 @@ class FrameCodec:
         values = raws[2:-1]
         derived = _fault_mask(layout.slots, values)
         if raws[-1] != derived:
-            raise BadFrameError("format", layout.name, layout.frame_id,
-                                f"FaultMask: expected {derived:#08b} from the states,"
-                                f" got {raws[-1]:#08b}")
+            raise BadFrameError(
+                "format",
+                layout.name,
+                layout.frame_id,
+                f"FaultMask: expected {derived:#08b} from the states, got {raws[-1]:#08b}",
+            )
         states = {q: _AGENT_STATE[v] for q, v in zip(layout.slots, values, strict=True)}
-        return StatusFrame(agent=layout.agent, cycle=raws[1], alive=raws[0], states=states,
-                           fault_mask=raws[-1])
+        return StatusFrame(
+            agent=layout.agent, cycle=raws[1], alive=raws[0], states=states, fault_mask=raws[-1]
+        )
 
     @staticmethod
     def _build_residual(layout: _Layout, raws: list[int]) -> Frame:
         assert layout.agent is not None
         fields = layout.fields
-        residuals = tuple(raws[1 + n] * fields[1 + n].scale + fields[1 + n].offset
-                          for n in range(len(layout.slots)))
+        residuals = tuple(
+            raws[1 + n] * fields[1 + n].scale + fields[1 + n].offset
+            for n in range(len(layout.slots))
+        )
         return ResidualFrame(agent=layout.agent, cycle=raws[0], residuals=residuals)
 
 

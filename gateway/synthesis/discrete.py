@@ -234,7 +234,13 @@ def assemble(
         layout.append(FilterBlock(agent_id=j, start=start, stop=stop, output=q))
         start = stop
     return (
-        frozen(a), frozen(b_z), frozen(b_u), frozen(c), frozen(d_z), frozen(a_coast), tuple(layout)
+        frozen(a),
+        frozen(b_z),
+        frozen(b_u),
+        frozen(c),
+        frozen(d_z),
+        frozen(a_coast),
+        tuple(layout),
     )
 
 
