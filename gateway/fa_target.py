@@ -85,6 +85,8 @@ def normalise(
         block = (c - centre) / half if one_sided else np.abs(c - centre) / half
         e[:, start : start + c.shape[1], :cycles] = np.transpose(block, (2, 1, 0))
         start += c.shape[1]
+    for array in (e, centre, half):
+        array.setflags(write=False)
     return Normalised(e, centre, half, one_sided, persistence)
 
 
