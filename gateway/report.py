@@ -392,6 +392,7 @@ def figures(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.ticker import NullFormatter  # noqa: PLC0415
 
     paths: list[Path] = []
     families = campaign.faults
@@ -407,6 +408,8 @@ def figures(
             )
         if len(family.sizes) > 1 and min(family.sizes) > 0:
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xticks(family.sizes, [f"{s:g}" for s in family.sizes], fontsize=7)
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(family.kind, fontsize=9)
         ax.set_xlabel("size")
@@ -426,7 +429,8 @@ def figures(
         data = [delays.get(m, {}).get(family.kind, []) or [float("nan")] for m in methods]
         ax.boxplot(data)
         ax.set_xticks(range(1, len(methods) + 1), methods, fontsize=7, rotation=30)
-        ax.set_yscale("log")
+        if any(x > 0 for d in data for x in d):  # no detected run: nothing to put on a log axis
+            ax.set_yscale("log")
         ax.set_title(family.kind, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("detection delay [s] (detected runs)")

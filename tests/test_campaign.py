@@ -275,3 +275,18 @@ def test_campaign_refuses_two_threshold_rules_and_a_bad_target() -> None:
         campaign_from_mapping({**TINY, "margin": 0.25, "false_alarm_target": 1.0})
     with pytest.raises(ConfigError, match="false_alarm_target: expected alarms per hour > 0"):
         campaign_from_mapping({**TINY, "false_alarm_target": 0})
+
+
+def test_figures_are_written_when_no_method_detected_anything(
+    tmp_path: Path, system: SystemConfig
+) -> None:
+    """No delays at all (every fault missed): the delay plot has nothing for a log axis."""
+    from gateway.campaign_run import CampaignRun
+    from gateway.report import figures, summarise
+
+    campaign = _tiny()
+    run = CampaignRun(calibration={"methods": {m: {} for m in campaign.methods}}, results=[])
+    summary = summarise(campaign, system.agent_ids, run)
+    paths = figures(campaign, summary, system.agent_ids, tmp_path, {})
+    assert [p.name for p in paths] == ["detection_vs_size.png", "delays.png", "confusion.png"]
+    assert all(p.stat().st_size > 1000 for p in paths)
