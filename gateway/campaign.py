@@ -106,8 +106,7 @@ class Campaign:
 
     def calibration_hours(self) -> float:
         """Fault-free hours of the calibration runs after the warm-up."""
-        c = self.calibration
-        return c.count * (c.duration - self.warmup) / 3600.0
+        return calibration_unit(self).hours(self.warmup)
 
     def fault_end(self) -> float | None:
         return None if self.fault_duration is None else self.onset + self.fault_duration
@@ -135,6 +134,10 @@ class Unit:
         faults = () if self.fault is None else (self.fault,)
         admissible = AdmissibleSet(disturbance_clipped=self.disturbance == "clipped")
         return Scenario(self.label, self.duration, faults, admissible=admissible)
+
+    def hours(self, warmup: float) -> float:
+        """Hours of operation in the unit's runs after the warm-up (what alarms are rated by)."""
+        return len(self.seeds) * (self.duration - warmup) / 3600.0
 
     def key(self) -> dict[str, Any]:
         fault = None

@@ -121,7 +121,7 @@ def detectors(ctx: UnitContext) -> list[Detector]:
 BATCH_RUNS = 40  # runs simulated together: vectorised over runs, memory bounded
 
 
-def _records(unit: Unit, system: SystemConfig) -> Iterator[tuple[FloatArray, Record]]:
+def _records(unit: Unit, system: SystemConfig) -> Iterator[Record]:
     """The unit's runs, simulated in batches of :data:`BATCH_RUNS` seeds."""
     bounds = {j: m.disturbance_bound for j, m in system.models.items()}
     scenario = unit.scenario()
@@ -129,7 +129,7 @@ def _records(unit: Unit, system: SystemConfig) -> Iterator[tuple[FloatArray, Rec
         seeds = unit.seeds[start : start + BATCH_RUNS]
         signals = generate(scenario, system.agent_ids, system.frame_period, bounds, seeds)
         positions = simulate(system, {}, signals).positions
-        yield signals.t, Record(signals.t, signals.agent_ids, signals.u, positions)
+        yield Record(signals.t, signals.agent_ids, signals.u, positions)
 
 
 def _calibrate(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
@@ -137,10 +137,10 @@ def _calibrate(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     warm = round(ctx.warmup / ctx.system.frame_period)
     dets = detectors(ctx)
     chunks: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
-    for _, record in _records(unit, ctx.system):
+    for record in _records(unit, ctx.system):
         for det in dets:
             chunks[det.name].append(det.residuals(record)[warm:])
-    hours = len(unit.seeds) * (unit.duration - ctx.warmup) / 3600.0
+    hours = unit.hours(ctx.warmup)
     methods: dict[str, Any] = {}
     for det in dets:
         residuals = chunks.pop(det.name)
@@ -176,7 +176,8 @@ def run_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
     false_alarms: dict[str, list[int]] = {d.name: [0] * len(ctx.system.agent_ids) for d in dets}
     runs: dict[str, list[dict[str, Any]]] = {d.name: [] for d in dets}
     before_onset: dict[str, int] = {d.name: 0 for d in dets}
-    for t, record in _records(unit, ctx.system):
+    for record in _records(unit, ctx.system):
+        t = record.t
         for det in dets:
             alarm = alarm_states(det.residuals(record), ctx.bands[det.name], warm, ctx.persistence)
             if unit.fault is None:
@@ -197,7 +198,7 @@ def run_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
         if unit.fault is None:
             methods[det.name] = {
                 "false_alarms": false_alarms[det.name],
-                "hours": len(unit.seeds) * (unit.duration - ctx.warmup) / 3600.0,
+                "hours": unit.hours(ctx.warmup),
             }
         else:
             methods[det.name] = {"runs": runs[det.name], "before_onset": before_onset[det.name]}

@@ -74,22 +74,16 @@ def faults(path: Path) -> set[tuple[int, int, int]]:
     return found
 
 
+def replay_argv(recorded: RecordedRun, log: Path, out: Path) -> list[str]:
+    """``hil-fdi replay`` of ``log`` with the recording's design and thresholds."""
+    design, thresholds = str(recorded.design), str(recorded.thresholds)
+    return ["replay", str(log), "--design", design, "--thresholds", thresholds, "--out", str(out)]
+
+
 def run_replay(
     recorded: RecordedRun, log: Path, out: Path, capsys: pytest.CaptureFixture[str], *extra: str
 ) -> str:
-    code = main(
-        [
-            "replay",
-            str(log),
-            "--design",
-            str(recorded.design),
-            "--thresholds",
-            str(recorded.thresholds),
-            "--out",
-            str(out),
-            *extra,
-        ]
-    )
+    code = main([*replay_argv(recorded, log, out), *extra])
     text = capsys.readouterr().out
     assert code == 0, text
     return text
@@ -99,21 +93,7 @@ def run_replay(
 def clean(recorded: RecordedRun, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The replay output log of the clean recording."""
     out = tmp_path_factory.mktemp("clean") / "replay.log"
-    assert (
-        main(
-            [
-                "replay",
-                str(recorded.log),
-                "--design",
-                str(recorded.design),
-                "--thresholds",
-                str(recorded.thresholds),
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    assert main(replay_argv(recorded, recorded.log, out)) == 0
     return out
 
 
