@@ -7,7 +7,7 @@
   ``u[k] + f[k]`` with its disturbance ``d[k]`` for one period (exact discrete model).
 
 Both take their scenario as arrays indexed by the unwrapped cycle; a node that runs past the
-end of its scenario holds the last sample. The runtime (:mod:`gateway.runtime`) owns the bus.
+end of its scenario holds the last sample. The runtime (:mod:`gateway.runtime.node`) owns the bus.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from gateway.bus.codec import CommandFrame, EcuStatus, FrameCodec
+from gateway.bus.codec import CommandFrame, FrameCodec
+from gateway.bus.protocol import EcuStatus
 from gateway.errors import FrameError
-from gateway.models import AgentModel, FloatArray
-from gateway.monitor import CYCLE_MODULO
-from gateway.scenario import Signals
-from sim_ecus.plant import ActuatorPlant
+from gateway.model.agents import AgentModel, FloatArray
+from gateway.model.plant import ActuatorPlant
+from gateway.sim.scenario import Signals
 
 
 class FccNode:
@@ -44,8 +44,8 @@ class FccNode:
     def command(self, cycle: int) -> can.Message:
         row = self.commands[min(cycle, self.cycles - 1)]
         encoded = self.codec.encode_command(
-            cycle % CYCLE_MODULO,
-            cycle % 16,
+            self.codec.counters.cycle.wrap(cycle),
+            self.codec.counters.alive.wrap(cycle),
             {j: float(row[c]) for c, j in enumerate(self.agent_ids)},
         )
         self.saturated += encoded.saturated
@@ -99,10 +99,7 @@ class EcuNode:
         self.last_activity: float | None = None  # monotonic time of the last command
 
     def _unwrap(self, counter: int) -> int:
-        if self.cycle is None:
-            return counter
-        delta = (counter - self.cycle + CYCLE_MODULO // 2) % CYCLE_MODULO - CYCLE_MODULO // 2
-        return self.cycle + delta
+        return self.codec.counters.cycle.unwrap(counter, self.cycle)
 
     def _fault(self, k: int, u: FloatArray) -> FloatArray:
         """Additive fault of cycle ``k`` for the command ``u``: ``f - b u``."""
@@ -143,10 +140,10 @@ class EcuNode:
         if cycle in self.injected.silent:
             return []
         alive = self.alive
-        self.alive = (self.alive + 1) % 16
+        self.alive = self.codec.counters.alive.advance(self.alive)
         kind = self.injected.corrupt.get(cycle)
         if kind == "counter":
-            alive = (alive + 5) % 16
+            alive = self.codec.counters.alive.advance(alive, 5)
         encoded = self.codec.encode_position(
             self.agent, frame.cycle, alive, EcuStatus.OK, float(y[0])
         )
@@ -164,7 +161,7 @@ class EcuNode:
 def scenario_arrays(
     agent_ids: Sequence[int], u: FloatArray, d: FloatArray, f: FloatArray
 ) -> Mapping[int, tuple[FloatArray, FloatArray]]:
-    """Per agent ``(d, f)`` columns of a one-run :class:`gateway.scenario.Signals`."""
+    """Per agent ``(d, f)`` columns of a one-run :class:`gateway.sim.scenario.Signals`."""
     return {j: (d[:, 0, c], f[:, 0, c]) for c, j in enumerate(agent_ids)}
 
 

@@ -14,15 +14,16 @@ import can
 import can.interfaces.virtual
 import pytest
 
-from gateway.cli import calibration_scenario
-from gateway.config import load_scenario, load_system
-from gateway.decision import Persistence
-from gateway.scenario import generate
-from gateway.simulate import simulate
+from gateway.cli.main_ import calibration_scenario
+from gateway.fdi.decision import Persistence
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.sim.calibration import calibrate
+from gateway.sim.scenario import generate
+from gateway.sim.simulate import simulate
+from gateway.store.config import load_scenario, load_system
 from gateway.synthesis.design import FilterDesign
 from gateway.synthesis.methods import DiscreteSynthesis
-from gateway.system import SystemConfig
-from gateway.thresholds import Thresholds, calibrate
 
 
 @pytest.fixture(scope="session")
@@ -142,8 +143,8 @@ def recorded(
     import contextlib
     import io
 
-    from gateway.artifacts import save_designs, save_thresholds
-    from gateway.cli import main
+    from gateway.cli.main_ import main
+    from gateway.store.artifacts import save_designs, save_thresholds
 
     root = tmp_path_factory.mktemp("recorded")
     scenario = root / "scenario.yaml"

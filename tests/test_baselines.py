@@ -7,10 +7,16 @@ import dataclasses
 import numpy as np
 import scipy.signal as sps
 
-from gateway.baselines import BuiltInTest, KalmanInnovation, Record, kalman_gains, zoh_filter
+from gateway.campaign.baselines import (
+    BuiltInTest,
+    KalmanInnovation,
+    Record,
+    kalman_gains,
+    zoh_filter,
+)
+from gateway.model.plant import ActuatorPlant
+from gateway.model.system import SystemConfig
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
-from sim_ecus.plant import ActuatorPlant
 
 
 def _noise_free_record(system: SystemConfig, cycles: int = 400) -> Record:

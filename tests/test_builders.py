@@ -1,4 +1,4 @@
-"""Builders from datasheet parameters (gateway.builders).
+"""Builders from datasheet parameters (gateway.model.actuators).
 
 The expected matrices are typed in from Section 5 of the paper (and, for the datasheet sets,
 worked out by hand from equations (3)-(11)), never taken from the builders' own output.
@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from gateway.builders import (
+from gateway.errors import ConfigError
+from gateway.model.actuators import (
     ActuatorParameters,
     EHAParameters,
     EHSAParameters,
@@ -29,8 +30,7 @@ from gateway.builders import (
     paper_parameters_ema,
     parameters_from_mapping,
 )
-from gateway.errors import ConfigError
-from gateway.models import AgentModel
+from gateway.model.agents import AgentModel
 
 RTOL = 1e-9
 

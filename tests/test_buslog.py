@@ -17,7 +17,10 @@ import pytest
 from conftest import RecordedRun
 
 from gateway.bus.codec import FrameCodec, default_dbc_path
-from gateway.buslog import (
+from gateway.cli.main_ import main
+from gateway.errors import ConfigError
+from gateway.logs.audit import Finding, LogAudit
+from gateway.logs.buslog import (
     BusLogWriter,
     audit_for,
     log_format,
@@ -25,9 +28,6 @@ from gateway.buslog import (
     parse_candump_line,
     read_log,
 )
-from gateway.cli import main
-from gateway.errors import ConfigError
-from gateway.logaudit import Finding, LogAudit
 
 IDS = FrameCodec().frame_ids
 

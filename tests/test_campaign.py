@@ -11,17 +11,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gateway.artifacts import save_designs
-from gateway.baselines import Bands
-from gateway.campaign import Campaign, Unit, calibration_unit, work_units
-from gateway.campaign_run import UnitContext, detectors, run_campaign, run_unit
-from gateway.cli import main
-from gateway.config import campaign_from_mapping, load_campaign, resolve_system
+from gateway.campaign.baselines import Bands
+from gateway.campaign.fa_target import allowed_alarms
+from gateway.campaign.load import campaign_from_mapping, load_campaign, resolve_system
+from gateway.campaign.report import write_report
+from gateway.campaign.run import UnitContext, detectors, run_campaign, run_unit
+from gateway.campaign.spec import Campaign, Unit, calibration_unit, work_units
+from gateway.cli.main_ import main
 from gateway.errors import ConfigError
-from gateway.fa_target import allowed_alarms
-from gateway.report import write_report
+from gateway.model.system import SystemConfig
+from gateway.store.artifacts import save_designs
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -206,7 +206,7 @@ def test_campaign_on_another_system_file(tmp_path: Path) -> None:
     """Nothing is three-agent specific: a two-agent system given by path next to the file."""
     import yaml
 
-    from gateway.config import preset_path, read_yaml
+    from gateway.store.config import preset_path, read_yaml
 
     paper = read_yaml(preset_path("paper.yaml"))
     two = {**paper, "agents": paper["agents"][:2]}
@@ -227,7 +227,7 @@ def test_campaign_on_another_system_file(tmp_path: Path) -> None:
     import sys
 
     probe = (
-        "import sys; from gateway.cli import main;"
+        "import sys; from gateway.cli.main_ import main;"
         f" rc = main(['evaluate', {str(campaign_file)!r}, '--out', {str(out)!r}]);"
         " print(rc, sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))"
     )
@@ -281,8 +281,8 @@ def test_figures_are_written_when_no_method_detected_anything(
     tmp_path: Path, system: SystemConfig
 ) -> None:
     """No delays at all (every fault missed): the delay plot has nothing for a log axis."""
-    from gateway.campaign_run import CampaignRun
-    from gateway.report import figures, summarise
+    from gateway.campaign.report import figures, summarise
+    from gateway.campaign.run import CampaignRun
 
     campaign = _tiny()
     run = CampaignRun(calibration={"methods": {m: {} for m in campaign.methods}}, results=[])

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from gateway.cli import main
+from gateway.cli.main_ import main
 
 
 def test_help_lists_the_subcommands(capsys: pytest.CaptureFixture[str]) -> None:
@@ -94,7 +94,7 @@ def test_gateway_refuses_a_design_for_another_configuration(
 ) -> None:
     import yaml
 
-    from gateway.config import preset_path
+    from gateway.store.config import preset_path
 
     design = tmp_path / "d.json"
     assert main(["design", "--out", str(design)]) == 0

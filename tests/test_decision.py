@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.decision import AlarmLatch, Persistence, alarms, exceedances
 from gateway.errors import ConfigError
+from gateway.fdi.decision import AlarmLatch, Persistence, alarms, exceedances
 
 
 def test_k_of_n_raise_and_clear_by_hand() -> None:

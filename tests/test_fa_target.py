@@ -1,7 +1,7 @@
 """Calibration to a false-alarm target: the exact alarm count and the level search.
 
-The cluster count of :func:`gateway.fa_target.alarm_count` is checked against the alarm
-latch it stands for (:func:`gateway.decision.alarms` then rising edges), on random
+The cluster count of :func:`gateway.campaign.fa_target.alarm_count` is checked against the alarm
+latch it stands for (:func:`gateway.fdi.decision.alarms` then rising edges), on random
 heavy-tailed residuals and on hand-made sequences; the campaign's target rule is checked by
 re-running its calibration seeds through the ordinary validation path (``test_campaign``).
 """
@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.decision import Persistence, alarms, exceedances
+from gateway.campaign.fa_target import alarm_count, allowed_alarms, bands_at, level_for, normalise
+from gateway.campaign.metrics import alarm_onsets
 from gateway.errors import ConfigError
-from gateway.fa_target import alarm_count, allowed_alarms, bands_at, level_for, normalise
-from gateway.metrics import alarm_onsets
+from gateway.fdi.decision import Persistence, alarms, exceedances
 
 
 def _latch_count(

@@ -7,12 +7,12 @@ import pytest
 
 from gateway.bus.codec import FrameCodec
 from gateway.errors import ConfigError
-from gateway.scenario import FaultSpec, Scenario, generate
-from gateway.simulate import simulate
+from gateway.model.plant import ActuatorPlant
+from gateway.model.system import SystemConfig
+from gateway.sim.scenario import FaultSpec, Scenario, generate
+from gateway.sim.simulate import simulate
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
 from sim_ecus.nodes import EcuNode, FccNode, ecu_for
-from sim_ecus.plant import ActuatorPlant
 
 DT = 1e-3
 

@@ -22,10 +22,8 @@ import cantools
 import pytest
 
 from gateway.bus.codec import (
-    AgentState,
     BadFrameError,
     CommandFrame,
-    EcuStatus,
     FrameCodec,
     PositionFrame,
     ResidualFrame,
@@ -36,8 +34,9 @@ from gateway.bus.codec import (
     e2e_crc,
     frame_bits,
 )
-from gateway.config import load_system
+from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError, FrameError
+from gateway.store.config import load_system
 
 DBC = Path(__file__).resolve().parents[1] / "dbc" / "hil_fdi.dbc"
 AGENTS = (1, 2, 3)

@@ -17,12 +17,12 @@ import pytest
 from rerun.chunk import RrdReader
 
 from gateway.bus.codec import default_dbc_path
-from gateway.hil import build_and_run
-from gateway.monitor import MonitorConfig
-from gateway.scenario import FaultSpec, Scenario
+from gateway.fdi.monitor import MonitorConfig
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.runtime.rig import build_and_run
+from gateway.sim.scenario import FaultSpec, Scenario
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
-from gateway.thresholds import Thresholds
 from sim_ecus.nodes import EcuFaults
 
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID"}

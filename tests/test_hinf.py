@@ -1,4 +1,4 @@
-"""H∞ norms of :mod:`gateway.hinf` against answers known independently of the module.
+"""H∞ norms of :mod:`gateway.synthesis.hinf` against answers known independently of the module.
 
 Every expected value is a closed form, a brute-force grid evaluated here with numpy, or
 python-control's SLICOT AB13DD; none comes from the module's own output.
@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from gateway import hinf
 from gateway.errors import ConfigError
-from gateway.hinf import (
+from gateway.synthesis import hinf
+from gateway.synthesis.hinf import (
     HinfNorm,
     frequency_response,
     hinf_norm,

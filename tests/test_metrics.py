@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import poisson
 
-from gateway.metrics import (
+from gateway.campaign.metrics import (
     FalseAlarmRate,
     alarm_onsets,
     confusion,

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import yaml
 
-from gateway.config import load_system, preset_path, system_from_mapping
 from gateway.errors import ConfigError
-from gateway.models import AgentModel
-from gateway.system import SystemConfig
+from gateway.model.agents import AgentModel
+from gateway.model.system import SystemConfig
+from gateway.store.config import load_system, preset_path, system_from_mapping
 
 
 def _preset() -> dict[str, Any]:
@@ -91,7 +91,7 @@ def test_model_hash_changes_with_the_model_and_topology() -> None:
 
 
 def test_agent_from_physical_parameters_in_yaml() -> None:
-    from gateway.builders import paper_parameters_ema
+    from gateway.model.actuators import paper_parameters_ema
 
     data = _preset()
     entry = data["agents"][0]

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.cli import calibration_scenario
-from gateway.config import load_scenario
-from gateway.evaluation import evaluate
-from gateway.scenario import generate
-from gateway.simulate import simulate
+from gateway.cli.main_ import calibration_scenario
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.sim.outcome import evaluate
+from gateway.sim.scenario import generate
+from gateway.sim.simulate import simulate
+from gateway.store.config import load_scenario
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
-from gateway.thresholds import Thresholds
 
 VALIDATION_SEEDS = list(range(5000, 5010))
 

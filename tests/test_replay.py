@@ -22,14 +22,14 @@ from conftest import RecordedRun
 from rerun.chunk import RrdReader
 
 from gateway.bus.codec import FrameCodec, default_dbc_path
-from gateway.buslog import BusLogWriter, audit_for, read_log
-from gateway.cli import main
-from gateway.hil import make_gateway_node
-from gateway.replay import Pacer, gateway_inputs, play_to_bus
-from gateway.runtime import run_node
+from gateway.cli.main_ import main
+from gateway.fdi.thresholds import Thresholds
+from gateway.logs.buslog import BusLogWriter, audit_for, read_log
+from gateway.logs.replay import Pacer, gateway_inputs, play_to_bus
+from gateway.model.system import SystemConfig
+from gateway.runtime.node import run_node
+from gateway.runtime.rig import make_gateway_node
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
-from gateway.thresholds import Thresholds
 
 STATUS_IDS = (0x121, 0x122, 0x123)
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
@@ -148,7 +148,7 @@ def test_a_replay_can_use_other_thresholds(
 ) -> None:
     import dataclasses
 
-    from gateway.artifacts import save_thresholds
+    from gateway.store.artifacts import save_thresholds
 
     # Thresholds 100x wider than calibrated: the 0.3 faults no longer reach them.
     wide = dataclasses.replace(

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.config import load_scenario
 from gateway.errors import ConfigError
-from gateway.scenario import AdmissibleSet, FaultSpec, Scenario, Signals, generate
-from gateway.simulate import simulate
+from gateway.model.system import SystemConfig
+from gateway.sim.scenario import AdmissibleSet, FaultSpec, Scenario, Signals, generate
+from gateway.sim.simulate import simulate
+from gateway.store.config import load_scenario
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
 
 
 def _bounds(system: SystemConfig) -> dict[int, float]:

@@ -15,17 +15,18 @@ import numpy as np
 import pytest
 
 from gateway.bus.codec import FrameCodec
-from gateway.cli import calibration_scenario, main
-from gateway.config import load_scenario, load_system, preset_path, read_yaml
-from gateway.decision import Persistence
+from gateway.cli.main_ import calibration_scenario, main
 from gateway.errors import ConfigError
-from gateway.evaluation import Outcome, alarm_series, evaluate, summary_ok
-from gateway.scenario import Scenario, generate
-from gateway.simulate import SimulationResult, simulate
+from gateway.fdi.decision import Persistence
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.sim.calibration import calibrate
+from gateway.sim.outcome import Outcome, alarm_series, evaluate, summary_ok
+from gateway.sim.scenario import Scenario, generate
+from gateway.sim.simulate import SimulationResult, simulate
+from gateway.store.config import load_scenario, load_system, preset_path, read_yaml
 from gateway.synthesis.design import FilterDesign
 from gateway.synthesis.methods import DiscreteSynthesis
-from gateway.system import SystemConfig
-from gateway.thresholds import Thresholds, calibrate
 
 SIX = preset_path("six.yaml")
 AILERON = {1: 1, 2: 1, 3: 2, 4: 2, 5: 3, 6: 3}  # as the preset's comments say
@@ -140,7 +141,7 @@ def test_nominal_agents_reproduce_the_paper_preset(six: SystemConfig) -> None:
 
 
 def test_parameter_scale_errors_name_the_parameter() -> None:
-    from gateway.config import system_from_mapping
+    from gateway.store.config import system_from_mapping
 
     entry = {
         "id": 1,

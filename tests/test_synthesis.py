@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import scipy.integrate as spi
 
-from gateway.hinf import frequency_response
-from gateway.lti import discretize
+from gateway.model.lti import discretize
+from gateway.model.system import SystemConfig
 from gateway.synthesis.design import FilterDesign, frozen
+from gateway.synthesis.hinf import frequency_response
 from gateway.synthesis.paper import paper_design
 from gateway.synthesis.verify import closed_loop, verify
-from gateway.system import SystemConfig
 
 
 def test_exact_discretisation_matches_an_ode_solver(system: SystemConfig) -> None:

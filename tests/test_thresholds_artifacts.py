@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gateway.artifacts import load_designs, load_thresholds, save_designs, save_thresholds
-from gateway.config import system_from_mapping
-from gateway.decision import Persistence
 from gateway.errors import ConfigError
-from gateway.scenario import Signals
-from gateway.simulate import SimulationResult
+from gateway.fdi.decision import Persistence
+from gateway.model.system import SystemConfig
+from gateway.sim.calibration import calibrate
+from gateway.sim.scenario import Signals
+from gateway.sim.simulate import SimulationResult
+from gateway.store.artifacts import load_designs, load_thresholds, save_designs, save_thresholds
+from gateway.store.config import system_from_mapping
 from gateway.synthesis.design import FilterDesign
-from gateway.system import SystemConfig
-from gateway.thresholds import calibrate
 
 
 def _result(residual: np.ndarray, faults: bool = False) -> SimulationResult:
@@ -87,7 +87,7 @@ def test_design_artifact_round_trip_and_refusals(
     # Another model: refused with a message that says what to do.
     import yaml
 
-    from gateway.config import preset_path
+    from gateway.store.config import preset_path
 
     data = yaml.safe_load(preset_path().read_text())
     data["agents"][0]["disturbance_bound"] = 0.07

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from gateway.errors import ConfigError
-from gateway.models import AgentModel
-from gateway.system import SystemConfig
-from gateway.topology import Topology, relative_output_map, virtual_model
+from gateway.model.agents import AgentModel
+from gateway.model.system import SystemConfig
+from gateway.model.topology import Topology, relative_output_map, virtual_model
 
 
 def test_default_topology_every_agent_sees_the_others(system: SystemConfig) -> None:

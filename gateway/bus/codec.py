@@ -55,6 +55,7 @@ from typing import Final, Literal, NamedTuple
 import can
 import cantools
 
+from gateway.bus.protocol import AgentState, Counter, Counters, EcuStatus
 from gateway.errors import ConfigError, FrameError
 
 DBC_NAME: Final = "hil_fdi.dbc"
@@ -64,25 +65,6 @@ FrameErrorKind = Literal["length", "crc", "range", "format"]
 
 FRAME_KINDS: Final[tuple[FrameKind, ...]] = ("command", "position", "status", "residual")
 DATA_LENGTH: Final = 8
-
-
-class EcuStatus(IntEnum):
-    """``Status`` of an ECU position frame (its own health, as it reports it)."""
-
-    OK = 0
-    DEGRADED = 1
-    FAILED = 2
-
-
-class AgentState(IntEnum):
-    """``State_Aq`` of a gateway status frame: the gateway's verdict about agent ``q``."""
-
-    OK = 0
-    FAULT = 1
-    COMM_LOST = 2
-    NOT_READY = 3
-    DATA_INVALID = 4
-    NOT_MONITORED = 7
 
 
 _ECU_STATUS: Final = {s.value: s for s in EcuStatus}
@@ -406,6 +388,7 @@ class FrameCodec:
                 f" got a bus definition without {', '.join(missing)}"
             )
 
+        self._counter_masks: dict[str, set[int]] = {"Alive": set(), "Cycle": set()}
         layouts = [self._compile_command()]
         for q in self.agents:
             layouts.append(self._compile_position(q))
@@ -424,6 +407,18 @@ class FrameCodec:
         self._decoders: dict[int, tuple[_Layout, Callable[[_Layout, list[int]], Frame]]] = {
             lay.frame_id: (lay, builders[lay.kind]) for lay in layouts
         }
+        for name, masks in self._counter_masks.items():
+            if len(masks) != 1:
+                widths = sorted(m.bit_length() for m in masks)
+                raise ConfigError(
+                    f"{self.path}: {name}: expected the same bit length in every frame,"
+                    f" got {widths}"
+                )
+        self.counters = Counters(
+            alive=Counter(max(self._counter_masks["Alive"]) + 1),
+            cycle=Counter(max(self._counter_masks["Cycle"]) + 1),
+        )
+        """The alive and cycle counters' moduli, from their bit lengths in the DBC."""
         self._cycle_times: dict[int, float] = {}
         for lay in layouts:
             cycle_ms = db.get_message_by_frame_id(lay.frame_id).cycle_time
@@ -491,6 +486,7 @@ class FrameCodec:
                 f"{self.path}: {message.name}.{name}: expected an unsigned counter over its"
                 f" full range [0, {field.mask}], got [{field.raw_min}, {field.raw_max}]"
             )
+        self._counter_masks[name].add(field.mask)
         return field
 
     def _enum(
@@ -723,7 +719,7 @@ class FrameCodec:
         agent
             The ECU's agent id.
         cycle
-            Cycle of the command this position answers (sent modulo 4096).
+            Cycle of the command this position answers (sent modulo the cycle counter's range).
         alive
             E2E alive counter (sent modulo 16).
         status
@@ -822,7 +818,7 @@ class FrameCodec:
         agent
             The gateway's agent id.
         cycle
-            SYNC cycle of the residual (sent modulo 4096).
+            SYNC cycle of the residual (sent modulo the cycle counter's range).
         residuals
             Components in the gateway's monitored order (own agent first); at most as many
             as the frame holds, the rest is sent as 0. Values outside the signal range are

@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from gateway.models import FloatArray
+from gateway.model.agents import FloatArray
 
 Method = Literal["discrete", "paper"]
 

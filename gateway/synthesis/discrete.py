@@ -35,10 +35,10 @@ import numpy as np
 import scipy.linalg as sla
 
 from gateway.errors import SynthesisError
-from gateway.lti import balancing_scale, discretize, transfer_at
-from gateway.models import AgentModel, FloatArray
+from gateway.model.agents import AgentModel, FloatArray
+from gateway.model.lti import balancing_scale, discretize, transfer_at
+from gateway.model.topology import Topology, VirtualModel, virtual_model
 from gateway.synthesis.design import FilterBlock, FilterDesign, Norms, Verification, frozen
-from gateway.topology import Topology, VirtualModel, virtual_model
 
 ACCEPTED_STATUSES = ("optimal", "optimal_inaccurate")
 LMI_MARGIN = 1e-9

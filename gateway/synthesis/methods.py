@@ -12,11 +12,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from gateway.model.system import PaperParameters, SystemConfig
 from gateway.synthesis.design import FilterDesign, Method
 from gateway.synthesis.discrete import design_block, discrete_design
 from gateway.synthesis.paper import paper_design
 from gateway.synthesis.verify import verify
-from gateway.system import PaperParameters, SystemConfig
 
 Progress = Callable[[str], None]
 

@@ -44,10 +44,10 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from gateway.lti import balancing_scale
+from gateway.model.lti import balancing_scale
+from gateway.model.system import PaperParameters, SystemConfig
+from gateway.model.topology import virtual_model
 from gateway.synthesis.design import FilterDesign, Norms, Verification, frozen
-from gateway.system import PaperParameters, SystemConfig
-from gateway.topology import virtual_model
 
 LMI_MARGIN = 1e-8
 SOLVED = ("optimal", "optimal_inaccurate")

@@ -2,10 +2,10 @@
 
 Nothing here uses the LMI or its variables: the closed loop is rebuilt from the design's final
 matrices and the plant models (exactly discretised for a discrete design), its eigenvalues are
-computed, and every H∞ norm is recomputed by :func:`gateway.hinf.hinf_norm` (frequency grid
-refined by a Hamiltonian bisection). A design is rejected when a verified norm exceeds its
-certified bound by more than 1 %, when the loop is not stable, or when it does not beat the
-trivial filter ``r = 0``.
+computed, and every H∞ norm is recomputed by :func:`gateway.synthesis.hinf.hinf_norm`
+(frequency grid refined by a Hamiltonian bisection). A design is rejected when a verified norm
+exceeds its certified bound by more than 1 %, when the loop is not stable, or when it does not
+beat the trivial filter ``r = 0``.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg as sla
 
-from gateway.hinf import hinf_norm, spectral_abscissa, spectral_radius
-from gateway.lti import balancing_scale, discretize
-from gateway.models import AgentModel, FloatArray
+from gateway.model.agents import AgentModel, FloatArray
+from gateway.model.lti import balancing_scale, discretize
+from gateway.model.topology import relative_output_map
 from gateway.synthesis.design import FilterDesign, Norms, Verification
-from gateway.topology import relative_output_map
+from gateway.synthesis.hinf import hinf_norm, spectral_abscissa, spectral_radius
 
 RELATIVE_TOLERANCE = 0.01
 # A channel certified to be exactly zero (T_ru of the discrete design) may show rounding only.

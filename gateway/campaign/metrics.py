@@ -1,0 +1,133 @@
+"""Diagnosis-quality metrics from alarm states: pure functions, no I/O.
+
+Definitions (the campaign report repeats them):
+
+* A run with a fault of agent ``j`` active on ``[onset, end)`` is *detected* when agent
+  ``j``'s alarm is up on some cycle of that window; the *delay* is the first such cycle's time
+  minus the onset.
+* The agents *blamed* in a run are those whose alarm is up on some cycle of the fault window;
+  the run is *isolated* when that set is exactly ``{j}``. The confusion matrix counts, for each
+  true faulty agent, every blamed agent, and ``none`` when no agent was blamed.
+* False alarms are alarm onsets (rising edges, any agent) in fault-free runs; their rate per
+  hour of fault-free operation has an exact one-sided 95 % Poisson upper bound
+  ``chi2.ppf(0.95, 2 (n + 1)) / 2 / hours``.
+* The smallest size detected in 95 % of runs is the smallest size of the grid whose detection
+  rate is at least 0.95 (``None`` when there is none).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gateway.errors import ConfigError
+from gateway.model.agents import FloatArray
+
+NONE = "none"
+
+
+@dataclass(frozen=True, slots=True)
+class RunOutcome:
+    """One fault run of one method: when the fault was found, whom the method blamed."""
+
+    detected_at: float | None
+    delay: float | None
+    blamed: tuple[int, ...]
+    isolated: bool
+
+
+def fault_outcomes(
+    t: FloatArray,
+    alarm: NDArray[np.bool_],
+    agent_ids: Sequence[int],
+    faulty_agent: int,
+    onset: float,
+    end: float | None = None,
+) -> list[RunOutcome]:
+    """Outcome of every run of ``alarm`` ``(cycles, runs, agents)``."""
+    if alarm.ndim != 3 or alarm.shape[2] != len(agent_ids) or alarm.shape[0] != t.shape[0]:
+        raise ConfigError(
+            f"alarm: expected shape ({t.shape[0]}, runs, {len(agent_ids)}), got {alarm.shape}"
+        )
+    ids = tuple(agent_ids)
+    window = (t >= onset) & (t < (np.inf if end is None else end))
+    c = ids.index(faulty_agent)
+    rows: list[RunOutcome] = []
+    for run in range(alarm.shape[1]):
+        during = alarm[window, run, :]
+        hits = np.nonzero(during[:, c])[0]
+        detected = float(t[window][hits[0]]) if hits.size else None
+        blamed = tuple(j for q, j in enumerate(ids) if bool(during[:, q].any()))
+        rows.append(
+            RunOutcome(
+                detected_at=detected,
+                delay=None if detected is None else detected - onset,
+                blamed=blamed,
+                isolated=blamed == (faulty_agent,),
+            )
+        )
+    return rows
+
+
+def alarm_onsets(alarm: NDArray[np.bool_]) -> int:
+    """Number of rising edges of ``alarm`` along axis 0 (an alarm up at cycle 0 counts)."""
+    before = np.concatenate([np.zeros_like(alarm[:1]), alarm[:-1]], axis=0)
+    return int(np.sum(alarm & ~before))
+
+
+@dataclass(frozen=True, slots=True)
+class FalseAlarmRate:
+    count: int
+    hours: float
+
+    @property
+    def per_hour(self) -> float:
+        return self.count / self.hours
+
+    @property
+    def upper95(self) -> float:
+        """Exact one-sided 95 % Poisson upper bound of the rate."""
+        from scipy.stats import chi2  # noqa: PLC0415 (slow import; only here)
+
+        return float(chi2.ppf(0.95, 2 * (self.count + 1)) / 2.0 / self.hours)
+
+
+def detection_rate(rows: Sequence[RunOutcome]) -> float:
+    return sum(r.detected_at is not None for r in rows) / len(rows) if rows else float("nan")
+
+
+def isolation_accuracy(rows: Sequence[RunOutcome]) -> float:
+    return sum(r.isolated for r in rows) / len(rows) if rows else float("nan")
+
+
+def delay_stats(rows: Sequence[RunOutcome]) -> tuple[float | None, float | None]:
+    """Mean and 95th percentile (linear interpolation) of the delays of detected runs."""
+    delays = [r.delay for r in rows if r.delay is not None]
+    if not delays:
+        return None, None
+    return float(np.mean(delays)), float(np.percentile(delays, 95))
+
+
+def confusion(
+    rows_by_agent: Mapping[int, Sequence[RunOutcome]], agent_ids: Sequence[int]
+) -> dict[int, dict[str, int]]:
+    """``matrix[true agent][blamed agent or 'none']``: counts over runs."""
+    matrix: dict[int, dict[str, int]] = {}
+    for j, rows in rows_by_agent.items():
+        counts = {str(b): 0 for b in agent_ids} | {NONE: 0}
+        for r in rows:
+            for b in r.blamed:
+                counts[str(b)] += 1
+            if not r.blamed:
+                counts[NONE] += 1
+        matrix[j] = counts
+    return matrix
+
+
+def smallest_detected(rates: Mapping[float, float], level: float = 0.95) -> float | None:
+    """Smallest size whose detection rate is at least ``level``."""
+    ok = [size for size, rate in rates.items() if rate >= level]
+    return min(ok) if ok else None

@@ -1,0 +1,499 @@
+"""The campaign's summary (JSON-ready), its Markdown report and its PNG figures."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from gateway.campaign.fa_target import allowed_alarms
+from gateway.campaign.metrics import (
+    NONE,
+    FalseAlarmRate,
+    RunOutcome,
+    confusion,
+    delay_stats,
+    detection_rate,
+    isolation_accuracy,
+    smallest_detected,
+)
+from gateway.campaign.run import CampaignRun
+from gateway.campaign.spec import Campaign
+
+METHOD_TITLES = {
+    "discrete": "deployed discrete filter",
+    "paper": "Theorem 1 filter (ZOH)",
+    "bit": "BIT limit check",
+    "kalman": "Kalman innovation",
+}
+
+
+def _rows(entry: Mapping[str, Any]) -> list[RunOutcome]:
+    return [
+        RunOutcome(
+            detected_at=r["detected_at"],
+            delay=r["delay"],
+            blamed=tuple(r["blamed"]),
+            isolated=tuple(r["blamed"]) == (entry["agent"],),
+        )
+        for r in entry["runs"]
+    ]
+
+
+def _cell(rows: Sequence[RunOutcome]) -> dict[str, Any]:
+    mean, p95 = delay_stats(rows)
+    return {
+        "runs": len(rows),
+        "detection_rate": detection_rate(rows),
+        "mean_delay": mean,
+        "p95_delay": p95,
+        "isolation": isolation_accuracy(rows),
+        "isolation_of_detected": isolation_accuracy([r for r in rows if r.detected_at is not None]),
+    }
+
+
+def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) -> dict[str, Any]:
+    """Every metric of the campaign, per method, fault kind, size and agent (JSON-ready)."""
+    methods = [m for m in campaign.methods if m in run.calibration.get("methods", {})]
+    # (method, kind, size) -> agent -> rows
+    cells: dict[tuple[str, str, float], dict[int, list[RunOutcome]]] = {}
+    for res in run.results:
+        if res["unit"]["kind"] != "fault":
+            continue
+        agent, kind = res["unit"]["fault"][0], res["unit"]["fault"][1]
+        for m, entry in res["methods"].items():
+            rows = _rows({"agent": agent, "runs": entry["runs"]})
+            cells.setdefault((m, kind, res["family_size"]), {})[agent] = rows
+    summary: dict[str, Any] = {"methods": {}}
+    for m in methods:
+        count, hours = 0, 0.0
+        per_agent = [0] * len(agent_ids)
+        for res in run.results:
+            if res["unit"]["kind"] == "validation":
+                entry = res["methods"][m]
+                count += sum(entry["false_alarms"])
+                hours += entry["hours"]
+                per_agent = [a + b for a, b in zip(per_agent, entry["false_alarms"], strict=True)]
+        fa = FalseAlarmRate(count, hours) if hours > 0 else None
+        kinds: dict[str, Any] = {}
+        all_rows: dict[int, list[RunOutcome]] = {}
+        for family in campaign.faults:
+            sizes: dict[str, Any] = {}
+            rates: dict[float, float] = {}
+            kind_rows: list[RunOutcome] = []
+            for size in family.sizes:
+                by_agent = cells.get((m, family.kind, size), {})
+                rows = [r for rs in by_agent.values() for r in rs]
+                kind_rows += rows
+                for j, rs in by_agent.items():
+                    all_rows.setdefault(j, []).extend(rs)
+                sizes[repr(size)] = _cell(rows) | {
+                    "agents": {str(j): _cell(rs) for j, rs in sorted(by_agent.items())}
+                }
+                rates[size] = sizes[repr(size)]["detection_rate"]
+            per_agent_smallest = {}
+            for j in agent_ids:
+                agent_rates = {
+                    s: sizes[repr(s)]["agents"][str(j)]["detection_rate"]
+                    for s in family.sizes
+                    if str(j) in sizes[repr(s)]["agents"]
+                }
+                if agent_rates:
+                    per_agent_smallest[str(j)] = smallest_detected(agent_rates)
+            kinds[family.kind] = {
+                "sizes": sizes,
+                "all": _cell(kind_rows),
+                "smallest95": smallest_detected(rates),
+                "smallest95_by_agent": per_agent_smallest,
+            }
+        cal = run.calibration["methods"][m]
+        summary["methods"][m] = {
+            "calibration": {key: v for key, v in cal.items() if key not in ("upper", "lower")},
+            "false_alarms": None
+            if fa is None
+            else {
+                "count": fa.count,
+                "hours": fa.hours,
+                "per_hour": fa.per_hour,
+                "upper95_per_hour": fa.upper95,
+                "per_agent": dict(zip([str(j) for j in agent_ids], per_agent, strict=True)),
+            },
+            "kinds": kinds,
+            "all": _cell([r for rs in all_rows.values() for r in rs]),
+            "confusion": {str(j): row for j, row in confusion(all_rows, agent_ids).items()},
+        }
+    return summary
+
+
+# --- Markdown -----------------------------------------------------------------------------------
+
+
+def _md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None or math.isnan(v) else f"{100 * v:.0f} %"
+
+
+def _sec(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def _size(v: float | None) -> str:
+    return "none" if v is None else f"{v:g}"
+
+
+def threshold_rule(campaign: Campaign) -> str:
+    """One sentence: how every method's bands were set."""
+    if campaign.false_alarm_target is None:
+        return (
+            f"Every method: bands = sup/inf of its residual over the calibration runs after a"
+            f" {campaign.warmup:g} s warm-up, widened by {campaign.margin:.0%} of the half-band."
+        )
+    hours = campaign.calibration_hours()
+    return (
+        f"Every method calibrated to the same false-alarm target,"
+        f" {campaign.false_alarm_target:g} alarm(s) per fault-free hour (any agent): on the"
+        f" {hours:.3g} h of calibration runs (after a {campaign.warmup:g} s warm-up) its bands"
+        f" (its sup/inf band about the band's centre, or its sup for the one-sided Kalman"
+        f" statistic, scaled by one level per method) are the narrowest that raise at most"
+        f" {allowed_alarms(campaign.false_alarm_target, hours)} alarms (`gateway/fa_target.py`)."
+    )
+
+
+def main_table(campaign: Campaign, summary: Mapping[str, Any]) -> str:
+    """Per method and fault kind: detection at each size, FA/h, p95 delay, isolation."""
+    n = max(len(f.sizes) for f in campaign.faults)
+    headers = [
+        "method",
+        "fault",
+        *[f"det. size {i + 1}" for i in range(n)],
+        "FA/h (95 % bound)",
+        "p95 delay s",
+        "isolation",
+        "isolation of detected",
+    ]
+    rows = []
+    for m, ms in summary["methods"].items():
+        fa = ms["false_alarms"]
+        fa_text = "-" if fa is None else f"{fa['per_hour']:.3g} (≤ {fa['upper95_per_hour']:.3g})"
+        for family in campaign.faults:
+            k = ms["kinds"][family.kind]
+            rates = [f"{_pct(k['sizes'][repr(s)]['detection_rate'])} @{s:g}" for s in family.sizes]
+            rates += [""] * (n - len(rates))
+            rows.append(
+                [
+                    m,
+                    family.kind,
+                    *rates,
+                    fa_text,
+                    _sec(k["all"]["p95_delay"]),
+                    _pct(k["all"]["isolation"]),
+                    _pct(k["all"]["isolation_of_detected"]),
+                ]
+            )
+    return _md_table(headers, rows)
+
+
+def markdown(
+    campaign: Campaign,
+    summary: Mapping[str, Any],
+    agent_ids: Sequence[int],
+    notes: Sequence[str],
+    figures: Sequence[Path],
+    elapsed: float | None = None,
+    counts: tuple[int, int] = (0, 0),
+) -> str:
+    methods = list(summary["methods"])
+    parts = [
+        f"# Diagnosis quality campaign: {campaign.name}",
+        "",
+        campaign.description,
+        "",
+        f"System `{campaign.system}` (agents {list(agent_ids)}); runs of {campaign.duration:g} s,"
+        f" fault onset {campaign.onset:g} s"
+        + (
+            ""
+            if campaign.fault_duration is None
+            else f", fault duration {campaign.fault_duration:g} s"
+        )
+        + f"; {campaign.fault_seeds.count} fault seeds from {campaign.fault_seeds.first},"
+        f" calibration {campaign.calibration.count} fault-free runs of"
+        f" {campaign.calibration.duration:g} s (seeds from {campaign.calibration.first}),"
+        f" validation {campaign.validation.count} fault-free runs of"
+        f" {campaign.validation.duration:g} s (seeds from {campaign.validation.first})."
+        + (
+            " Disturbance: band-limited Gaussian noise, σ = d_max / 3, clipped at ±d_max."
+            if campaign.disturbance == "clipped"
+            else " Disturbance: band-limited Gaussian noise, σ = d_max / 3, not clipped."
+        ),
+        threshold_rule(campaign)
+        + f" Alarm when {campaign.persistence.k} of the last {campaign.persistence.n} cycles"
+        " exceed. Methods: " + ", ".join(f"`{m}` ({METHOD_TITLES[m]})" for m in methods) + ".",
+        "",
+    ]
+    if elapsed is not None:
+        parts += [
+            f"Wall time of this invocation: {elapsed:.0f} s ({counts[0]} units run,"
+            f" {counts[1]} reused from an earlier invocation).",
+            "",
+        ]
+    if notes:
+        parts += ["## Notes", "", *[f"- {n}" for n in notes], ""]
+    parts += [
+        "## Main table",
+        "",
+        "Detection rate at each size of the fault family (over all faulty agents and seeds),"
+        " false alarms per hour of fault-free validation operation (any agent; exact"
+        " one-sided 95 % Poisson bound), 95th-percentile detection delay over the detected"
+        " runs, and isolation accuracy over all sizes of the family: over all runs (a missed"
+        " fault is not isolated) and over the detected runs only.",
+        "",
+        main_table(campaign, summary),
+        "",
+        "## Smallest size detected in 95 % of runs",
+        "",
+    ]
+    headers = ["method", "fault", "all agents", *[f"agent {j}" for j in agent_ids]]
+    rows = []
+    for m, ms in summary["methods"].items():
+        for family in campaign.faults:
+            k = ms["kinds"][family.kind]
+            rows.append(
+                [
+                    m,
+                    family.kind,
+                    _size(k["smallest95"]),
+                    *[_size(k["smallest95_by_agent"].get(str(j))) for j in agent_ids],
+                ]
+            )
+    parts += [_md_table(headers, rows), ""]
+    parts += ["## Per agent", ""]
+    headers = [
+        "method",
+        "fault",
+        "size",
+        "agent",
+        "detected",
+        "mean delay s",
+        "p95 delay s",
+        "isolated",
+    ]
+    rows = []
+    for m, ms in summary["methods"].items():
+        for family in campaign.faults:
+            for s in family.sizes:
+                for j, c in ms["kinds"][family.kind]["sizes"][repr(s)]["agents"].items():
+                    rows.append(
+                        [
+                            m,
+                            family.kind,
+                            f"{s:g}",
+                            j,
+                            _pct(c["detection_rate"]),
+                            _sec(c["mean_delay"]),
+                            _sec(c["p95_delay"]),
+                            _pct(c["isolation"]),
+                        ]
+                    )
+    parts += [_md_table(headers, rows), ""]
+    parts += [
+        "## False alarms",
+        "",
+        "Calibration: the alarms each method's final bands raise on the calibration runs (the"
+        " ones the bands were fitted to) and its level (1 = the calibration sup/inf band)."
+        " Validation: fault-free runs on other seeds, which the bands have not seen.",
+        "",
+    ]
+    rows = []
+    for m, ms in summary["methods"].items():
+        fa = ms["false_alarms"]
+        if fa is None:
+            continue
+        cal = ms["calibration"]
+        cal_text = (
+            "-"
+            if "alarms" not in cal
+            else f"{cal['alarms']} of {cal['allowed']} allowed in {cal['hours']:.3g} h"
+        )
+        rows.append(
+            [
+                m,
+                "-" if "level" not in cal else f"{cal['level']:.4g}",
+                cal_text,
+                str(fa["count"]),
+                f"{fa['hours']:.3g}",
+                f"{fa['per_hour']:.3g}",
+                f"{fa['upper95_per_hour']:.3g}",
+                ", ".join(f"{j}: {n}" for j, n in fa["per_agent"].items()),
+            ]
+        )
+    headers = [
+        "method",
+        "level",
+        "calibration alarms",
+        "validation alarms",
+        "hours",
+        "per hour",
+        "95 % bound",
+        "per agent",
+    ]
+    parts += [
+        _md_table(headers, rows),
+        "",
+        "## Isolation: confusion matrices (all fault kinds and sizes)",
+        "",
+        "Rows: the faulty agent; columns: the agents whose alarm was up during the fault"
+        " (a run may blame several), `none` when no agent alarmed.",
+        "",
+    ]
+    for m, ms in summary["methods"].items():
+        cols = [*[str(j) for j in agent_ids], NONE]
+        rows = [
+            [f"agent {j}", *[str(ms["confusion"][str(j)][c]) for c in cols]]
+            for j in agent_ids
+            if str(j) in ms["confusion"]
+        ]
+        parts += [f"`{m}`:", "", _md_table(["true \\ blamed", *cols], rows), ""]
+    if figures:
+        parts += ["## Figures", "", *[f"![{p.stem}]({p.name})" for p in figures], ""]
+    parts += [
+        "## Definitions",
+        "",
+        "A fault run is detected when the faulty agent's alarm is up on some cycle of the fault"
+        " window; the delay is from the onset to that cycle. The blamed agents are those whose"
+        " alarm was up during the window; isolated means exactly the faulty agent. Sizes are"
+        " in each fault's units (`gateway/scenario.py`); `sensor_bias` sizes are fractions of"
+        " the agent's full-scale position; `loss_of_effectiveness` sizes are the lost fraction"
+        " 1 - g; `jam` has no size. The methods share the calibration procedure and seeds;"
+        " how each method's bands hold on fresh seeds is what the validation false-alarm rate"
+        " measures.",
+        "",
+    ]
+    return "\n".join(parts)
+
+
+# --- figures ------------------------------------------------------------------------------------
+
+
+def figures(
+    campaign: Campaign,
+    summary: Mapping[str, Any],
+    agent_ids: Sequence[int],
+    out: Path,
+    delays: Mapping[str, Mapping[str, list[float]]],
+) -> list[Path]:
+    """Detection rate versus size, delay distributions and confusion matrices (PNG)."""
+    import matplotlib  # noqa: PLC0415 (heavy; only when a report is written)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.ticker import NullFormatter  # noqa: PLC0415
+
+    paths: list[Path] = []
+    families = campaign.faults
+    fig, axes = plt.subplots(1, len(families), figsize=(3.2 * len(families), 3.0), squeeze=False)
+    for ax, family in zip(axes[0], families, strict=True):
+        for m, ms in summary["methods"].items():
+            k = ms["kinds"][family.kind]["sizes"]
+            ax.plot(
+                family.sizes,
+                [k[repr(s)]["detection_rate"] for s in family.sizes],
+                marker="o",
+                label=m,
+            )
+        if len(family.sizes) > 1 and min(family.sizes) > 0:
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xticks(family.sizes, [f"{s:g}" for s in family.sizes], fontsize=7)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(family.kind, fontsize=9)
+        ax.set_xlabel("size")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("detection rate")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(out / "detection_vs_size.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+
+    methods = list(summary["methods"])
+    fig, axes = plt.subplots(
+        1, len(families), figsize=(3.2 * len(families), 3.2), squeeze=False, sharey=True
+    )
+    for ax, family in zip(axes[0], families, strict=True):
+        data = [delays.get(m, {}).get(family.kind, []) or [float("nan")] for m in methods]
+        ax.boxplot(data)
+        ax.set_xticks(range(1, len(methods) + 1), methods, fontsize=7, rotation=30)
+        if any(x > 0 for d in data for x in d):  # no detected run: nothing to put on a log axis
+            ax.set_yscale("log")
+        ax.set_title(family.kind, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("detection delay [s] (detected runs)")
+    fig.tight_layout()
+    paths.append(out / "delays.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, len(methods), figsize=(3.2 * len(methods), 3.0), squeeze=False)
+    cols = [*[str(j) for j in agent_ids], NONE]
+    for ax, m in zip(axes[0], methods, strict=True):
+        matrix = [
+            [summary["methods"][m]["confusion"].get(str(j), {}).get(c, 0) for c in cols]
+            for j in agent_ids
+        ]
+        ax.imshow(matrix, cmap="Blues")
+        for r, row in enumerate(matrix):
+            for c, v in enumerate(row):
+                ax.text(c, r, str(v), ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(cols)), cols)
+        ax.set_yticks(range(len(agent_ids)), [str(j) for j in agent_ids])
+        ax.set_xlabel("blamed")
+        ax.set_ylabel("faulty")
+        ax.set_title(m, fontsize=9)
+    fig.tight_layout()
+    paths.append(out / "confusion.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    return paths
+
+
+def delays_by_kind(run: CampaignRun) -> dict[str, dict[str, list[float]]]:
+    """Delays of detected runs per method and fault kind (for the figures)."""
+    out: dict[str, dict[str, list[float]]] = {}
+    for res in run.results:
+        if res["unit"]["kind"] != "fault":
+            continue
+        kind = res["unit"]["fault"][1]
+        for m, entry in res["methods"].items():
+            out.setdefault(m, {}).setdefault(kind, []).extend(
+                r["delay"] for r in entry["runs"] if r["delay"] is not None
+            )
+    return out
+
+
+def write_report(
+    campaign: Campaign,
+    agent_ids: Sequence[int],
+    run: CampaignRun,
+    out: Path,
+    elapsed: float | None = None,
+) -> tuple[Path, dict[str, Any]]:
+    """``summary.json``, the PNG figures and ``report.md`` in ``out``."""
+    import json  # noqa: PLC0415
+
+    summary = summarise(campaign, agent_ids, run)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    pngs = figures(campaign, summary, agent_ids, out, delays_by_kind(run))
+    path = out / "report.md"
+    path.write_text(
+        markdown(
+            campaign, summary, agent_ids, run.notes, pngs, elapsed, (run.executed, run.reused)
+        ),
+        encoding="utf-8",
+    )
+    return path, summary

@@ -1,0 +1,367 @@
+"""Running a campaign: designs, then the calibration unit, then every other unit, resumable.
+
+Each :class:`gateway.campaign.spec.Unit` runs in :func:`run_unit` (a plain function of picklable
+values) on any :class:`concurrent.futures.Executor`: a local ``ProcessPoolExecutor`` by default,
+or a Dask cluster's ``Client.get_executor()``: the same code path. Each finished unit is
+written to ``<out>/units/<digest>.json``, the digest hashing the unit and everything its
+result depends on (models, designs, bands, warm-up, persistence, methods); a restarted campaign
+skips the units whose file is there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures import Executor, Future, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gateway.campaign.baselines import (
+    Bands,
+    BuiltInTest,
+    DeployedFilter,
+    Detector,
+    KalmanInnovation,
+    MethodName,
+    PaperFilter,
+    Record,
+    alarm_states,
+    calibrate_bands,
+)
+from gateway.campaign.fa_target import alarm_count, allowed_alarms, bands_at, level_for, normalise
+from gateway.campaign.metrics import alarm_onsets, fault_outcomes
+from gateway.campaign.spec import Campaign, Unit, calibration_unit, work_units
+from gateway.fdi.decision import Persistence
+from gateway.fdi.thresholds import design_fingerprint
+from gateway.model.agents import FloatArray, stable_hash
+from gateway.model.system import PaperParameters, SystemConfig
+from gateway.sim.scenario import generate
+from gateway.sim.simulate import simulate
+from gateway.store.artifacts import load_designs, save_designs
+from gateway.synthesis.design import FilterDesign
+
+Note = Callable[[str], None]
+
+
+@dataclass(frozen=True, slots=True)
+class UnitContext:
+    """Everything a unit needs besides itself (sent to the workers with each unit)."""
+
+    system: SystemConfig
+    methods: tuple[MethodName, ...]
+    discrete: Mapping[int, FilterDesign]
+    paper: Mapping[int, FilterDesign] | None  # already discretised at the frame period
+    warmup: float
+    margin: float
+    persistence: Persistence
+    false_alarm_target: float | None = None
+    bands: Mapping[str, Bands] | None = None  # None: this is the calibration context
+
+    @classmethod
+    def for_campaign(
+        cls,
+        campaign: Campaign,
+        system: SystemConfig,
+        discrete: Mapping[int, FilterDesign],
+        paper: Mapping[int, FilterDesign] | None,
+    ) -> UnitContext:
+        """The calibration context of ``campaign`` (``paper`` dropped when it has no design)."""
+        return cls(
+            system=system,
+            methods=tuple(m for m in campaign.methods if m != "paper" or paper is not None),
+            discrete=discrete,
+            paper=paper,
+            warmup=campaign.warmup,
+            margin=campaign.margin,
+            persistence=campaign.persistence,
+            false_alarm_target=campaign.false_alarm_target,
+        )
+
+    def fingerprint(self) -> str:
+        designs: dict[str, Any] = {
+            "discrete": {str(i): design_fingerprint(d) for i, d in self.discrete.items()}
+        }
+        if self.paper is not None:
+            designs["paper"] = {str(i): design_fingerprint(d) for i, d in self.paper.items()}
+        bands = None
+        if self.bands is not None:
+            bands = {m: [b.upper.tolist(), b.lower.tolist()] for m, b in sorted(self.bands.items())}
+        return stable_hash(
+            {
+                "model_hash": self.system.model_hash,
+                "methods": list(self.methods),
+                "designs": designs,
+                "warmup": self.warmup,
+                "margin": self.margin,
+                "false_alarm_target": self.false_alarm_target,
+                "persistence": [self.persistence.k, self.persistence.n],
+                "bands": bands,
+            }
+        )
+
+
+def detectors(ctx: UnitContext) -> list[Detector]:
+    out: list[Detector] = []
+    for m in ctx.methods:
+        if m == "discrete":
+            out.append(DeployedFilter(ctx.discrete))
+        elif m == "paper" and ctx.paper is not None:
+            out.append(PaperFilter(ctx.paper))
+        elif m == "bit":
+            out.append(BuiltInTest(ctx.system))
+        elif m == "kalman":
+            out.append(KalmanInnovation.for_system(ctx.system))
+    return out
+
+
+BATCH_RUNS = 40  # runs simulated together: vectorised over runs, memory bounded
+
+
+def _records(unit: Unit, system: SystemConfig) -> Iterator[Record]:
+    """The unit's runs, simulated in batches of :data:`BATCH_RUNS` seeds."""
+    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
+    scenario = unit.scenario()
+    for start in range(0, len(unit.seeds), BATCH_RUNS):
+        seeds = unit.seeds[start : start + BATCH_RUNS]
+        signals = generate(scenario, system.agent_ids, system.frame_period, bounds, seeds)
+        positions = simulate(system, {}, signals).positions
+        yield Record(signals.t, signals.agent_ids, signals.u, positions)
+
+
+def _calibrate(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    """Every method's bands from the calibration runs, by the campaign's threshold rule."""
+    warm = round(ctx.warmup / ctx.system.frame_period)
+    dets = detectors(ctx)
+    chunks: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
+    for record in _records(unit, ctx.system):
+        for det in dets:
+            chunks[det.name].append(det.residuals(record)[warm:])
+    hours = unit.hours(ctx.warmup)
+    methods: dict[str, Any] = {}
+    for det in dets:
+        residuals = chunks.pop(det.name)
+        if ctx.false_alarm_target is None:
+            b = calibrate_bands(np.concatenate(residuals, axis=1), 0, ctx.margin)
+            methods[det.name] = {"upper": b.upper.tolist(), "lower": b.lower.tolist()}
+            continue
+        norm = normalise(residuals, ctx.persistence, one_sided=det.one_sided)
+        del residuals
+        allowed = allowed_alarms(ctx.false_alarm_target, hours)
+        level = level_for(norm, allowed)
+        upper, lower = bands_at(norm, level)
+        per_agent = [alarm_count(norm.e[a], level, ctx.persistence) for a in range(len(upper))]
+        methods[det.name] = {
+            "upper": upper.tolist(),
+            "lower": lower.tolist(),
+            "level": level,
+            "allowed": allowed,
+            "alarms": sum(per_agent),
+            "alarms_per_agent": per_agent,
+            "hours": hours,
+        }
+    return {"unit": unit.key(), "label": unit.label, "family_size": None, "methods": methods}
+
+
+def run_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
+    """Simulate the unit's runs once and rate every method on them (JSON-ready result)."""
+    if unit.kind == "calibration":
+        return _calibrate(unit, ctx)
+    assert ctx.bands is not None
+    warm = round(ctx.warmup / ctx.system.frame_period)
+    dets = detectors(ctx)
+    false_alarms: dict[str, list[int]] = {d.name: [0] * len(ctx.system.agent_ids) for d in dets}
+    runs: dict[str, list[dict[str, Any]]] = {d.name: [] for d in dets}
+    before_onset: dict[str, int] = {d.name: 0 for d in dets}
+    for record in _records(unit, ctx.system):
+        t = record.t
+        for det in dets:
+            alarm = alarm_states(det.residuals(record), ctx.bands[det.name], warm, ctx.persistence)
+            if unit.fault is None:
+                counts = [alarm_onsets(alarm[:, :, c]) for c in range(alarm.shape[2])]
+                false_alarms[det.name] = [
+                    a + b for a, b in zip(false_alarms[det.name], counts, strict=True)
+                ]
+                continue
+            f = unit.fault
+            rows = fault_outcomes(t, alarm, record.agent_ids, f.agent, f.onset, f.end)
+            runs[det.name] += [
+                {"detected_at": o.detected_at, "delay": o.delay, "blamed": list(o.blamed)}
+                for o in rows
+            ]
+            before_onset[det.name] += alarm_onsets(alarm[t < f.onset])
+    methods: dict[str, Any] = {}
+    for det in dets:
+        if unit.fault is None:
+            methods[det.name] = {
+                "false_alarms": false_alarms[det.name],
+                "hours": unit.hours(ctx.warmup),
+            }
+        else:
+            methods[det.name] = {"runs": runs[det.name], "before_onset": before_onset[det.name]}
+    return {
+        "unit": unit.key(),
+        "label": unit.label,
+        "family_size": unit.family_size,
+        "methods": methods,
+    }
+
+
+@dataclass
+class CampaignRun:
+    """What :func:`run_campaign` did: the unit results, and what was run or reused."""
+
+    calibration: dict[str, Any]
+    results: list[dict[str, Any]]
+    notes: list[str] = field(default_factory=list)
+    executed: int = 0
+    reused: int = 0
+    complete: bool = True
+
+
+def _designs(
+    campaign: Campaign, system: SystemConfig, out: Path, note: Note
+) -> tuple[dict[int, FilterDesign], dict[int, FilterDesign] | None, list[str]]:
+    from gateway.synthesis.methods import (  # noqa: PLC0415 (cvxpy is slow to import)
+        DiscreteSynthesis,
+        PaperSynthesis,
+    )
+
+    notes: list[str] = []
+    path = out / "design_discrete.json"
+    if not path.exists():
+        note("designing the deployed discrete filters")
+        outcomes = DiscreteSynthesis().design(system, note)
+        bad = [o.agent_id for o in outcomes if not o.accepted]
+        if bad:
+            from gateway.errors import SynthesisError  # noqa: PLC0415
+
+            raise SynthesisError(f"the discrete designs of agents {bad} failed verification")
+        save_designs(path, {o.agent_id: o.design for o in outcomes if o.design}, system)
+    discrete = load_designs(path, system)
+    if "paper" not in campaign.methods:
+        return discrete, None, notes
+    params = PaperParameters(
+        alpha=campaign.paper_alpha, phi=campaign.paper_phi, lambdas=system.paper.lambdas
+    )
+    paper_path = out / "design_paper.json"
+    if not paper_path.exists():
+        note(f"designing the Theorem 1 filters (α={params.alpha:g}, φ={params.phi:g})")
+        outcomes = PaperSynthesis(params).design(system, note)
+        unsolved = [o.agent_id for o in outcomes if o.design is None]
+        if unsolved:
+            notes.append(
+                f"paper: Theorem 1 infeasible at α={params.alpha:g}, φ={params.phi:g} for"
+                f" agents {unsolved}: the method is not evaluated"
+            )
+            return discrete, None, notes
+        save_designs(paper_path, {o.agent_id: o.design for o in outcomes if o.design}, system)
+    paper = load_designs(paper_path, system, require_accepted=False)
+    for i, d in sorted(paper.items()):
+        v = d.verification
+        if not v.accepted:
+            notes.append(
+                f"paper: the Theorem 1 design of gateway {i} (α={params.alpha:g},"
+                f" φ={params.phi:g}) is TRIVIAL or rejected by verification"
+                f" ({'; '.join(v.reasons)}; verified γ1={v.norms.fault:.3g},"
+                f" γ2={v.norms.disturbance:.3g}, γ3={v.norms.command:.3g}); it is evaluated as"
+                " designed (a threshold test does not care about the residual's scale), but it"
+                " is not a deployable design"
+            )
+    return discrete, dict(PaperFilter.from_continuous(paper, system.frame_period).designs), notes
+
+
+def _write_json(path: Path, payload: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=1), encoding="utf-8")
+    tmp.replace(path)  # atomic: an interrupted write never looks finished
+
+
+def _execute(
+    units: Iterable[Unit],
+    ctx: UnitContext,
+    executor: Executor,
+    unit_dir: Path,
+    progress: Callable[[int, int, str], None],
+    limit: int | None,
+) -> tuple[list[dict[str, Any]], int, int, bool]:
+    """Results of ``units`` in order; only the ones without a file are run."""
+    fingerprint = ctx.fingerprint()
+    units = list(units)
+    paths = [unit_dir / f"{u.digest(fingerprint)}.json" for u in units]
+    todo = [(u, p) for u, p in zip(units, paths, strict=True) if not p.exists()]
+    reused = len(units) - len(todo)
+    complete = limit is None or limit >= len(todo)
+    if limit is not None:
+        todo = todo[:limit]
+    done = reused
+    progress(done, len(units), f"{reused} reused")
+    futures: dict[Future[dict[str, Any]], tuple[Unit, Path]] = {
+        executor.submit(run_unit, u, ctx): (u, p) for u, p in todo
+    }
+    for fut in as_completed(futures):
+        unit, path = futures[fut]
+        _write_json(path, fut.result())
+        done += 1
+        progress(done, len(units), unit.label)
+    results = [json.loads(p.read_text(encoding="utf-8")) for p in paths if p.exists()]
+    return results, len(todo), reused, complete
+
+
+def run_campaign(
+    campaign: Campaign,
+    system: SystemConfig,
+    out: Path,
+    executor: Executor,
+    *,
+    progress: Callable[[int, int, str], None] | None = None,
+    note: Note | None = None,
+    limit: int | None = None,
+) -> CampaignRun:
+    """Run (or resume) ``campaign``; ``limit`` stops after that many new units (tests)."""
+    out.mkdir(parents=True, exist_ok=True)
+    unit_dir = out / "units"
+    unit_dir.mkdir(exist_ok=True)
+    say: Note = note or (lambda _: None)
+    show = progress or (lambda *_: None)
+    discrete, paper, notes = _designs(campaign, system, out, say)
+    ctx = UnitContext.for_campaign(campaign, system, discrete, paper)
+    cal_results, ran, reused, complete = _execute(
+        [calibration_unit(campaign)], ctx, executor, unit_dir, show, limit
+    )
+    if not cal_results:
+        return CampaignRun({}, [], notes, ran, reused, complete=False)
+    calibration = cal_results[0]
+    for m, v in calibration["methods"].items():
+        if "level" in v and v["alarms"] < v["allowed"]:
+            notes.append(
+                f"{m}: {v['alarms']} alarm(s) on the calibration runs, fewer than the"
+                f" {v['allowed']} allowed: within 0.01 % below its level ({v['level']:.6g})"
+                f" its bands already raise more than {v['allowed']} (many separate stretches of its"
+                " statistic sit at the same peak), so no level meets the target exactly and"
+                " this method runs below it"
+            )
+    if campaign.false_alarm_target is not None:
+        hours = campaign.calibration_hours()
+        if allowed_alarms(campaign.false_alarm_target, hours) == 0:
+            notes.append(
+                f"false_alarm_target {campaign.false_alarm_target:g}/h times {hours:.3g} h of"
+                " calibration runs is below one alarm: every method's bands are the narrowest"
+                " with no alarm on the calibration runs; give more calibration runs to reach"
+                " the target"
+            )
+    bands = {
+        m: Bands(np.array(v["upper"]), np.array(v["lower"]))
+        for m, v in calibration["methods"].items()
+    }
+    ctx = dataclasses.replace(ctx, bands=bands)
+    left = None if limit is None else max(limit - ran, 0)
+    results, ran2, reused2, complete2 = _execute(
+        work_units(campaign, system), ctx, executor, unit_dir, show, left
+    )
+    return CampaignRun(
+        calibration, results, notes, ran + ran2, reused + reused2, complete and complete2
+    )

@@ -1,0 +1,75 @@
+"""Threshold evaluation with persistence: the same logic live (per cycle) and offline (arrays).
+
+A component *exceeds* when ``r > upper`` or ``r < lower`` (the thresholds of equation (41)).
+An alarm is *raised* when at least ``k`` of the last ``n`` cycles exceeded and *cleared* when
+none of the last ``n`` did (hysteresis: between the two it keeps its state).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gateway.errors import ConfigError
+from gateway.model.agents import FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class Persistence:
+    """``k`` of ``n`` cycles."""
+
+    k: int = 3
+    n: int = 5
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.k, int) and isinstance(self.n, int) and 1 <= self.k <= self.n):
+            raise ConfigError(
+                f"persistence: expected integers 1 <= k <= n, got k={self.k!r}, n={self.n!r}"
+            )
+
+
+def exceedances(r: FloatArray, upper: FloatArray, lower: FloatArray) -> NDArray[np.bool_]:
+    """Where ``r`` leaves ``[lower, upper]`` (broadcast on the last axis)."""
+    return np.asarray((r > upper) | (r < lower))
+
+
+def alarms(exceed: NDArray[np.bool_], persistence: Persistence) -> NDArray[np.bool_]:
+    """Alarm state for each cycle (axis 0), vectorised over the other axes."""
+    counts = np.cumsum(exceed, axis=0, dtype=np.int64)
+    window = counts.copy()
+    window[persistence.n :] -= counts[: -persistence.n]
+    # +1 raise, 0 clear, -1 keep; forward-fill the "keep" entries with the last decision.
+    decision = np.where(window >= persistence.k, 1, np.where(window == 0, 0, -1))
+    index = np.where(
+        decision >= 0, np.arange(decision.shape[0]).reshape(-1, *[1] * (decision.ndim - 1)), 0
+    )
+    np.maximum.accumulate(index, axis=0, out=index)
+    filled = np.take_along_axis(decision, index, axis=0)
+    filled = np.where(filled < 0, 0, filled)  # before any decision: no alarm
+    return np.asarray(filled == 1)
+
+
+class AlarmLatch:
+    """Per-cycle version of :func:`alarms` for ``m`` components (what the gateway runs)."""
+
+    def __init__(self, components: int, persistence: Persistence) -> None:
+        self.persistence = persistence
+        self._history: deque[NDArray[np.bool_]] = deque(maxlen=persistence.n)
+        self.state = np.zeros(components, dtype=bool)
+
+    def reset(self, component: int) -> None:
+        """Forget a component's history (after its source came back)."""
+        for past in self._history:
+            past[component] = False
+        self.state[component] = False
+
+    def step(self, exceed: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        self._history.append(np.array(exceed, dtype=bool))
+        window = np.sum(np.stack(self._history), axis=0)
+        self.state = np.where(
+            window >= self.persistence.k, True, np.where(window == 0, False, self.state)
+        )
+        return self.state.copy()

@@ -1,0 +1,330 @@
+"""The gateway's decision core, sans I/O: frames in (already decoded), verdicts out.
+
+``GatewayMonitor`` aligns the frames of one cycle by their cycle counter, forms ``z_i``, steps
+the residual filter, evaluates the thresholds with persistence and decides, per monitored
+agent, one of ``OK``, ``FAULT``, ``COMM_LOST``, ``NOT_READY`` or ``DATA_INVALID``. It never
+imports ``can``, ``cantools`` or ``rerun``: the same object runs live, in replay and in tests.
+
+Timing is by the loop's SYNC (the FCC command): the position frame of cycle ``k`` must arrive
+before the command of cycle ``k + deadline_cycles``. A cycle is processed as soon as all its
+frames are in, or when its deadline passes with some missing. A missing frame is not data:
+the blocks that needed it coast on the model (:class:`gateway.fdi.filter.ResidualFilter`) and
+their agents are ``COMM_LOST`` (``DATA_INVALID`` for a bad frame), never ``FAULT``. When a
+source is back, its blocks re-synchronise: ``NOT_READY`` for ``warmup_cycles``, then evaluated.
+A source is needed by a block when it is the block's agent, the gateway's own agent (every
+``z_ij = y_i - y_j`` needs ``y_i``) or the command (which is the cycle itself).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gateway.bus.protocol import AgentState, Counters
+from gateway.errors import ConfigError
+from gateway.fdi.decision import AlarmLatch, Persistence
+from gateway.fdi.filter import ResidualFilter
+from gateway.fdi.thresholds import GatewayThresholds, design_fingerprint
+from gateway.model.agents import FloatArray
+from gateway.synthesis.design import FilterDesign
+
+COMMAND = 0  # source id of the FCC command frames (agents are 1..N)
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorConfig:
+    """Deadlines and re-synchronisation of one gateway."""
+
+    deadline_cycles: int = 2
+    warmup_cycles: int = 200
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.deadline_cycles, int) and self.deadline_cycles >= 1):
+            raise ConfigError(
+                f"deadline_cycles: expected an integer >= 1, got {self.deadline_cycles!r}"
+            )
+        if not (isinstance(self.warmup_cycles, int) and self.warmup_cycles >= 0):
+            raise ConfigError(
+                f"warmup_cycles: expected an integer >= 0, got {self.warmup_cycles!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class CycleReport:
+    """What the gateway decided for one cycle (``z``/``r`` are NaN where not available)."""
+
+    cycle: int  # unwrapped cycle number (0 at the first SYNC seen)
+    counter: int  # the cycle counter as on the bus (wrapped)
+    timestamp: float  # bus timestamp of the cycle's SYNC
+    positions: FloatArray
+    z: FloatArray
+    residual: FloatArray
+    states: tuple[AgentState, ...]
+    changed: bool
+    events: tuple[str, ...]
+
+    @property
+    def fault_mask(self) -> int:
+        return sum(1 << q for q, s in enumerate(self.states) if s is AgentState.FAULT)
+
+
+@dataclass
+class SourceHealth:
+    """Counters of one source (the command or an agent's position frames)."""
+
+    received: int = 0
+    missing: int = 0
+    late: int = 0
+    invalid: int = 0
+    counter_jumps: int = 0
+    last_alive: int | None = None
+    last_cycle: int | None = None
+
+
+@dataclass
+class _Pending:
+    timestamp: float
+    command: dict[int, float] | None = None
+    positions: dict[int, float] = field(default_factory=dict)
+    invalid: set[int] = field(default_factory=set)
+
+
+class GatewayMonitor:
+    """Decision core of gateway ``design.agent_id``."""
+
+    def __init__(
+        self,
+        design: FilterDesign,
+        thresholds: GatewayThresholds,
+        persistence: Persistence,
+        config: MonitorConfig | None = None,
+        *,
+        counters: Counters,
+    ) -> None:
+        if thresholds.design_fingerprint != design_fingerprint(design):
+            raise ConfigError(
+                f"agent {design.agent_id}: the thresholds were calibrated for another design"
+            )
+        if thresholds.members != design.members:
+            raise ConfigError(
+                f"agent {design.agent_id}: thresholds for agents {list(thresholds.members)},"
+                f" design for {list(design.members)}"
+            )
+        self.agent_id = design.agent_id
+        self.members = design.members
+        self.config = config or MonitorConfig()
+        self.counters = counters
+        self.filter = ResidualFilter(design, runs=1)
+        self.upper = thresholds.upper
+        self.lower = thresholds.lower
+        self.latch = AlarmLatch(len(self.members), persistence)
+        m = len(self.members)
+        self._z_map = np.zeros((m, m))
+        self._z_map[:, 0] = 1.0
+        self._z_map[1:, 1:] = -np.eye(m - 1)
+        self.health: dict[int, SourceHealth] = {s: SourceHealth() for s in (COMMAND, *self.members)}
+        self._pending: dict[int, _Pending] = {}
+        self._next = 0  # next cycle to process
+        self._sync: int | None = None  # latest SYNC cycle (unwrapped)
+        self._warmup = np.full(m, self.config.warmup_cycles, dtype=np.int64)
+        self._was_available = np.zeros(m, dtype=bool)
+        self._states: tuple[AgentState, ...] = tuple(AgentState.NOT_READY for _ in self.members)
+        self.processed = 0
+
+    # --- cycle numbers ---------------------------------------------------------------------
+
+    def _unwrap(self, counter: int) -> int:
+        """The unwrapped cycle nearest the latest SYNC with this counter."""
+        return self.counters.cycle.unwrap(counter, self._sync)
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def on_command(
+        self, counter: int, alive: int, commands: dict[int, float], timestamp: float
+    ) -> list[CycleReport]:
+        """The SYNC of cycle ``counter``: opens it and closes overdue cycles."""
+        if self._sync is None:
+            self._sync = counter
+            self._next = counter
+        cycle = self._unwrap(counter)
+        if cycle < self._next or (cycle in self._pending and self._pending[cycle].command):
+            self.health[COMMAND].late += 1  # a repeated or old SYNC: not a new cycle
+            return []
+        self.health[COMMAND].received += 1
+        self._sync = max(self._sync, cycle)
+        pending = self._pending.setdefault(cycle, _Pending(timestamp))
+        pending.timestamp = timestamp
+        if self._alive_ok(COMMAND, cycle, alive):
+            pending.command = {j: commands[j] for j in self.members}
+        else:
+            pending.invalid.add(COMMAND)
+        return self._drain()
+
+    def on_position(
+        self, agent: int, counter: int, alive: int, position: float, timestamp: float
+    ) -> list[CycleReport]:
+        """The position frame of ``agent`` for cycle ``counter``."""
+        if agent not in self.members or self._sync is None:
+            return []  # another gateway's business, or nothing aligned before the first SYNC
+        cycle = self._unwrap(counter)
+        if cycle < self._next:
+            self.health[agent].late += 1  # its cycle is closed: not data any more
+            return []
+        self.health[agent].received += 1
+        pending = self._pending.setdefault(cycle, _Pending(timestamp))
+        if agent in pending.positions or not self._alive_ok(agent, cycle, alive):
+            pending.positions.pop(agent, None)
+            pending.invalid.add(agent)
+        elif agent not in pending.invalid:
+            pending.positions[agent] = position
+        return self._drain()
+
+    def on_bad_frame(self, source: int, counter: int | None = None) -> list[CycleReport]:
+        """A frame of ``source`` (``COMMAND`` or an agent) failed its CRC/length/range checks.
+
+        ``counter`` is its cycle counter when it could be read, else the next open cycle is
+        blamed (the frame was for the present cycle or a later one).
+        """
+        if source not in self.health:
+            return []
+        self.health[source].invalid += 1
+        if self._sync is None:
+            return []
+        cycle = self._unwrap(counter) if counter is not None else self._sync
+        cycle = max(cycle, self._next)
+        pending = self._pending.setdefault(cycle, _Pending(float("nan")))
+        pending.invalid.add(source)
+        pending.positions.pop(source, None)
+        return self._drain()
+
+    def _alive_ok(self, source: int, cycle: int, alive: int) -> bool:
+        """E2E alive check: the counter advances by exactly the cycles since the last frame.
+
+        A repeated counter, a skip that lost cycles do not explain, or a restarted sender is
+        a counter jump.
+        """
+        h = self.health[source]
+        ok = True
+        if h.last_alive is not None and h.last_cycle is not None:
+            expected = self.counters.alive.advance(h.last_alive, cycle - h.last_cycle)
+            ok = cycle > h.last_cycle and alive == expected
+            if not ok:
+                h.counter_jumps += 1
+        h.last_alive, h.last_cycle = alive, cycle
+        return ok
+
+    # --- processing ------------------------------------------------------------------------
+
+    def _complete(self, p: _Pending) -> bool:
+        if p.command is None and COMMAND not in p.invalid:
+            return False
+        return all(j in p.positions or j in p.invalid for j in self.members)
+
+    def _drain(self) -> list[CycleReport]:
+        reports: list[CycleReport] = []
+        assert self._sync is not None
+        while self._next <= self._sync:
+            p = self._pending.get(self._next)
+            overdue = self._sync >= self._next + self.config.deadline_cycles
+            if p is None:
+                if not overdue:
+                    break
+                p = _Pending(float("nan"))
+            elif not (self._complete(p) or overdue):
+                break
+            self._pending.pop(self._next, None)
+            reports.append(self._process(self._next, p))
+            self._next += 1
+        return reports
+
+    def _process(self, cycle: int, p: _Pending) -> CycleReport:
+        m = len(self.members)
+        events: list[str] = []
+        command_ok = p.command is not None and COMMAND not in p.invalid
+        if not command_ok:
+            self.health[COMMAND].missing += p.command is None and COMMAND not in p.invalid
+        source_state: dict[int, AgentState] = {}
+        for j in self.members:
+            if j in p.invalid:
+                source_state[j] = AgentState.DATA_INVALID
+            elif j not in p.positions:
+                source_state[j] = AgentState.COMM_LOST
+                self.health[j].missing += 1
+        positions = np.array([p.positions.get(j, np.nan) for j in self.members])
+        # z_i from the positions that exist (NaN * 0 would poison every component), NaN where
+        # a component lacks its own position or the neighbour's.
+        z = np.nan_to_num(positions) @ self._z_map.T
+        missing = np.isnan(positions)
+        z[missing[0] | missing] = np.nan
+        z[0] = positions[0]
+        own = self.members[0]
+        available = np.zeros(m, dtype=bool)
+        reason: list[AgentState] = []
+        for q, j in enumerate(self.members):
+            lost = [s for s in (source_state.get(j), source_state.get(own)) if s is not None]
+            if not command_ok:
+                lost.append(
+                    AgentState.DATA_INVALID if COMMAND in p.invalid else AgentState.COMM_LOST
+                )
+            available[q] = not lost
+            reason.append(
+                AgentState.DATA_INVALID if AgentState.DATA_INVALID in lost else AgentState.COMM_LOST
+            )
+        if command_ok:
+            assert p.command is not None
+            u = np.array([[p.command[j] for j in self.members]])
+            r = self.filter.step(np.nan_to_num(z)[None, :], u, available)[0]
+        else:
+            r = np.full(m, np.nan)  # no SYNC: the actuators did not step either
+        states: list[AgentState] = []
+        exceed = np.zeros(m, dtype=bool)
+        for q, j in enumerate(self.members):
+            if not available[q]:
+                if self._was_available[q]:
+                    events.append(f"agent {j}: {reason[q].name} (cycle {cycle})")
+                self._was_available[q] = False
+                self._warmup[q] = self.config.warmup_cycles
+                self.latch.reset(q)
+                states.append(reason[q])
+                continue
+            if not self._was_available[q] and self.processed > 0:
+                events.append(f"agent {j}: frames back, re-synchronising (cycle {cycle})")
+            self._was_available[q] = True
+            if self._warmup[q] > 0:
+                self._warmup[q] -= 1
+                states.append(AgentState.NOT_READY)
+                continue
+            exceed[q] = bool(r[q] > self.upper[q] or r[q] < self.lower[q])
+            states.append(AgentState.OK)
+        evaluated = np.array([s is AgentState.OK for s in states])
+        alarm = self.latch.step(exceed & evaluated)
+        states = [
+            AgentState.FAULT if (evaluated[q] and alarm[q]) else s for q, s in enumerate(states)
+        ]
+        changed = tuple(states) != self._states
+        for q, (old, new) in enumerate(zip(self._states, states, strict=True)):
+            if old != new and (new is AgentState.FAULT or old is AgentState.FAULT):
+                events.append(f"agent {self.members[q]}: {old.name} -> {new.name} (cycle {cycle})")
+        self._states = tuple(states)
+        self.processed += 1
+        return CycleReport(
+            cycle=cycle,
+            counter=self.counters.cycle.wrap(cycle),
+            timestamp=p.timestamp,
+            positions=positions,
+            z=z,
+            residual=r,
+            states=self._states,
+            changed=changed,
+            events=tuple(events),
+        )
+
+    @property
+    def states(self) -> tuple[AgentState, ...]:
+        return self._states
+
+    @property
+    def last_counter(self) -> int:
+        """Cycle counter (as on the bus) of the latest SYNC, 0 before any."""
+        return 0 if self._sync is None else self.counters.cycle.wrap(self._sync)

@@ -1,0 +1,426 @@
+"""The thin runtime: buses, the DBC codec, the clock and the recorder, wired to the cores.
+
+The bus is always passed in (a ``can.BusABC``); only the CLI creates buses. Two ways to run:
+
+* :func:`run_embedded`: every node in one thread on python-can's in-process ``virtual`` bus,
+  each with its own bus object, stepped cycle by cycle (the FCC's SYNC is the clock; nodes
+  only talk through the bus). Runs as fast as the CPU allows.
+* :func:`run_fcc`, :func:`run_node`: one node per process on any python-can bus, in real
+  time (the FCC sends a SYNC every period).
+
+Both take an optional ``log`` callback that is given every frame the node receives or sends
+(``gateway.logs.buslog.BusLogWriter`` writes them to a file), and :mod:`gateway.logs.replay` feeds a
+recorded log to the same :class:`GatewayNode` with the log's timestamps as its clock.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import FrameType
+from typing import Protocol
+
+import can
+import numpy as np
+
+from gateway.bus.codec import (
+    BadFrameError,
+    CommandFrame,
+    FrameCodec,
+    PositionFrame,
+    StatusFrame,
+)
+from gateway.bus.health import FrameCounters
+from gateway.bus.protocol import AgentState
+from gateway.errors import FrameError
+from gateway.fdi.monitor import COMMAND, CycleReport, GatewayMonitor
+from sim_ecus.nodes import EcuNode, FccNode
+
+Progress = Callable[[int, int], None]
+Clock = Callable[[], float]
+FrameLog = Callable[[can.Message], None]
+
+
+@dataclass(frozen=True, slots=True)
+class WatchdogTiming:
+    """The gateway's SYNC watchdog, from the frame period.
+
+    Attributes
+    ----------
+    sync_timeout
+        No SYNC for this long (20 periods, at least 50 ms) and the FCC is lost.
+    status_interval
+        While it is lost, every agent is reported COMM_LOST this often (10 periods).
+    poll
+        The receive loop's timeout: with no frame, the watchdog runs this often.
+    """
+
+    sync_timeout: float
+    status_interval: float
+    poll: float
+
+    @classmethod
+    def for_period(cls, period: float) -> WatchdogTiming:
+        sync_timeout = max(20 * period, 0.05)
+        return cls(sync_timeout, 10 * period, min(0.05, sync_timeout / 2))
+
+
+# --- gateway node ------------------------------------------------------------------------------
+
+
+class GatewayNode:
+    """Decodes frames, feeds the :class:`GatewayMonitor`, encodes its status frames.
+
+    Status frames go out every ``status_period`` cycles and at once when a verdict changes;
+    residual frames (monitoring) every ``residual_period`` cycles when all components exist.
+    One malformed frame never stops the node: it is counted and blamed on its source.
+
+    ``clock`` gives the time the SYNC watchdog (:meth:`on_idle`) compares with: the monotonic
+    clock live, the recorded frame's timestamp in replay (:mod:`gateway.logs.replay`).
+    """
+
+    def __init__(
+        self,
+        codec: FrameCodec,
+        monitor: GatewayMonitor,
+        *,
+        status_period: int = 10,
+        residual_period: int = 10,
+        recorder: GatewayRecorderLike | None = None,
+        clock: Clock = time.monotonic,
+    ) -> None:
+        self.codec = codec
+        self.clock = clock
+        self.monitor = monitor
+        self.agent = monitor.agent_id
+        self.status_period = status_period
+        self.residual_period = residual_period
+        self.recorder = recorder
+        self.counters = FrameCounters()
+        self.alive = 0
+        self.reports = 0
+        self.events: list[str] = []
+        self._source_of = {codec.frame_id("command"): COMMAND}
+        for j in monitor.members:
+            self._source_of[codec.frame_id("position", j)] = j
+        self._last_sync: float | None = None
+        self._last_lost: float | None = None
+        self.last_activity: float | None = None  # clock time of the last SYNC
+        self._residual_capacity = codec.residual_capacity(self.agent)
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        self.counters.received += 1
+        try:
+            frame = self.codec.decode(msg)
+        except BadFrameError as exc:
+            self.counters.bad[exc.kind] = self.counters.bad.get(exc.kind, 0) + 1
+            source = self._source_of.get(msg.arbitration_id)
+            reports = [] if source is None else self.monitor.on_bad_frame(source)
+            return self._emit(reports)
+        except FrameError as exc:  # any other decoding problem: counted, never raised
+            self.counters.bad["format"] = self.counters.bad.get("format", 0) + 1
+            self.events.append(str(exc))
+            return []
+        if isinstance(frame, CommandFrame):
+            self._last_sync = self.last_activity = self.clock()
+            if self._last_lost is not None:
+                self.events.append("SYNC back: re-synchronising")
+                self._last_lost = None
+            reports = self.monitor.on_command(
+                frame.cycle, frame.alive, frame.commands, msg.timestamp
+            )
+        elif isinstance(frame, PositionFrame):
+            reports = self.monitor.on_position(
+                frame.agent, frame.cycle, frame.alive, frame.position, msg.timestamp
+            )
+        else:
+            if frame is None:
+                self.counters.foreign += 1
+            reports = []
+        return self._emit(reports)
+
+    def on_idle(self, now: float, sync_timeout: float, status_interval: float) -> list[can.Message]:
+        """Real-time watchdog: no SYNC for ``sync_timeout`` s means the FCC is lost.
+
+        Then every monitored agent is COMM_LOST (nothing can be evaluated without commands),
+        reported every ``status_interval`` s until the SYNC is back.
+        """
+        if self._last_sync is None or now - self._last_sync < sync_timeout:
+            return []
+        if self._last_lost is not None and now - self._last_lost < status_interval:
+            return []
+        if self._last_lost is None:
+            self.events.append(f"no SYNC for {now - self._last_sync:.3f} s: FCC lost")
+        self._last_lost = now
+        states = {j: AgentState.COMM_LOST for j in self.monitor.members}
+        counter = self.monitor.last_counter
+        msg = self.codec.encode_status(self.agent, counter, self.alive, states).message
+        self.alive = self.codec.counters.alive.advance(self.alive)
+        return [msg]
+
+    def _emit(self, reports: Sequence[CycleReport]) -> list[can.Message]:
+        out: list[can.Message] = []
+        for report in reports:
+            self.reports += 1
+            self.events.extend(report.events)
+            if self.recorder is not None:
+                self.recorder.add(report, self.monitor, self.counters)
+            if report.changed or report.cycle % self.status_period == 0:
+                states = {
+                    j: AgentState(int(s))
+                    for j, s in zip(self.monitor.members, report.states, strict=True)
+                }
+                out.append(
+                    self.codec.encode_status(self.agent, report.counter, self.alive, states).message
+                )
+                self.alive = self.codec.counters.alive.advance(self.alive)
+            if report.cycle % self.residual_period == 0 and np.all(np.isfinite(report.residual)):
+                # Monitoring only: what does not fit the frame is not sent (the status frame
+                # carries every verdict).
+                shown = report.residual[: self._residual_capacity]
+                out.append(
+                    self.codec.encode_residual(
+                        self.agent, report.counter, [float(v) for v in shown]
+                    ).message
+                )
+        return out
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+class GatewayRecorderLike(Protocol):
+    """What :class:`GatewayNode` needs of a recorder.
+
+    Implemented by :class:`gateway.store.recording.GatewayRecorder`.
+    """
+
+    def add(
+        self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters
+    ) -> None: ...
+
+    def close(self) -> None: ...
+
+
+# --- observing the bus -------------------------------------------------------------------------
+
+
+class StatusObserver:
+    """Collects the status frames on the bus, as any other node could decode them."""
+
+    def __init__(self, codec: FrameCodec) -> None:
+        self.codec = codec
+        self.frames: list[tuple[float, StatusFrame]] = []
+        self.bad = 0
+        self._ids = frozenset(codec.frame_id("status", j) for j in codec.agents)
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id not in self._ids:
+            return []
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError:
+            self.bad += 1
+            return []
+        if isinstance(frame, StatusFrame):
+            self.frames.append((msg.timestamp, frame))
+        return []
+
+
+# --- embedded: all nodes in one thread on the virtual bus ---------------------------------------
+
+
+class Listener(Protocol):
+    """Anything that takes frames off a bus and may answer with frames."""
+
+    def on_message(self, msg: can.Message) -> list[can.Message]: ...
+
+
+Node = EcuNode | GatewayNode | StatusObserver | Listener
+
+
+def run_embedded(
+    fcc: FccNode,
+    nodes: Sequence[Node],
+    channel: str,
+    cycles: int,
+    progress: Progress | None = None,
+    stop: threading.Event | None = None,
+    log: FrameLog | None = None,
+    *,
+    period: float = 0.001,
+    start_time: float | None = None,
+) -> int:
+    """Run ``cycles`` SYNC cycles with every node on its own ``virtual`` bus object.
+
+    ``nodes[0]`` shares its bus object with the FCC, so it must be a node that does not need
+    the commands (the :class:`StatusObserver`).
+
+    After each SYNC, the nodes' buses are drained round-robin until no frame is in flight, so
+    every node sees every frame of the cycle before the next SYNC (as on a real bus within a
+    period). ``log`` is given every frame in global send order, which is the order in which
+    every node receives them. Returns the number of cycles run (fewer if ``stop`` was set).
+
+    Frames carry the embedded bus's clock, not the wall clock (the loop runs faster than real
+    time): the SYNC of cycle ``k`` is stamped ``start_time + k * period`` and every later frame
+    of the cycle one microsecond after the one before, in send order. A log of the run then has
+    the rig's timing and strictly increasing timestamps (whole microseconds, as candump writes
+    them). ``start_time`` defaults to the wall clock when the run starts.
+    """
+    buses = [
+        can.Bus(
+            interface="virtual",
+            channel=channel,
+            receive_own_messages=False,
+            preserve_timestamps=True,
+        )
+        for _ in nodes
+    ]
+    # The FCC sends on the first node's bus object: that node hears everything else, and no
+    # bus object fills up with frames that nobody reads.
+    fcc_bus = buses[0]
+    pairs = list(zip(nodes, buses, strict=True))
+    every = max(cycles // 100, 1)
+    start_us = round((time.time() if start_time is None else start_time) * 1e6)
+    period_us = max(round(period * 1e6), 1)
+    tick = start_us - 1  # bus time of the latest frame, in microseconds
+    done = 0
+    try:
+        for k in range(cycles):
+            if stop is not None and stop.is_set():
+                break
+            tick = max(start_us + k * period_us, tick + 1)
+            command = fcc.command(k)
+            command.timestamp = tick / 1e6
+            fcc_bus.send(command)
+            if log is not None:
+                log(command)
+            busy = True
+            while busy:
+                busy = False
+                for node, bus in pairs:
+                    msg = bus.recv(timeout=0)
+                    while msg is not None:
+                        busy = True
+                        for out in node.on_message(msg):
+                            tick += 1
+                            out.timestamp = tick / 1e6
+                            bus.send(out)
+                            if log is not None:
+                                log(out)
+                        msg = bus.recv(timeout=0)
+            done = k + 1
+            if progress is not None and (k % every == 0 or k == cycles - 1):
+                progress(k + 1, cycles)
+    finally:
+        for bus in buses:
+            bus.shutdown()
+    return done
+
+
+# --- one node per process, real time -------------------------------------------------------------
+
+
+class Shutdown:
+    """SIGINT/SIGTERM set an event instead of killing the process mid-write."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> threading.Event:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self.event
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.event.set()
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+
+
+def run_fcc(
+    bus: can.BusABC,
+    fcc: FccNode,
+    period: float,
+    cycles: int,
+    stop: threading.Event,
+    progress: Progress | None = None,
+    log: FrameLog | None = None,
+) -> int:
+    """Send a SYNC every ``period`` seconds (absolute schedule: no drift)."""
+    start = time.perf_counter()
+    every = max(cycles // 100, 1)
+    k = 0
+    for k in range(cycles):
+        if stop.is_set():
+            return k
+        target = start + k * period
+        delay = target - time.perf_counter()
+        if delay > 0:
+            stop.wait(delay)
+        _send(bus, fcc.command(k), log, fail=True)
+        if progress is not None and k % every == 0:
+            progress(k + 1, cycles)
+    return cycles
+
+
+def run_node(
+    bus: can.BusABC,
+    node: EcuNode | GatewayNode,
+    stop: threading.Event,
+    idle_timeout: float | None = None,
+    period: float = 0.001,
+    log: FrameLog | None = None,
+) -> None:
+    """Answer frames until ``stop`` is set, or ``idle_timeout`` s after the node's last frame of
+    interest (the SYNC and positions; other gateways' status frames do not keep it alive, and it
+    may wait as long as it likes for the loop to start).
+
+    A gateway also watches the SYNC (:class:`WatchdogTiming`): 20 periods (at least 50 ms)
+    without one and it reports every agent COMM_LOST each 10 periods until the FCC is back.
+    ``log`` is given every frame received and every frame sent, so the node's own log holds
+    its inputs and its outputs.
+    """
+    timing = WatchdogTiming.for_period(period)
+    while not stop.is_set():
+        msg = bus.recv(timeout=timing.poll)
+        now = time.monotonic()
+        if isinstance(node, GatewayNode):
+            for out in node.on_idle(now, timing.sync_timeout, timing.status_interval):
+                _send(bus, out, log)
+        if msg is None:
+            last = node.last_activity
+            if idle_timeout is not None and last is not None and now - last > idle_timeout:
+                return
+            continue
+        if log is not None:
+            log(msg)
+        for out in node.on_message(msg):
+            _send(bus, out, log)
+
+
+def _send(
+    bus: can.BusABC, msg: can.Message, log: FrameLog | None = None, *, fail: bool = False
+) -> None:
+    """Send a frame (stamped with the wall clock, as a receiver's bus would stamp it) and log it.
+
+    A full TX queue must not stop a node (the next cycle sends again): the frame is then
+    dropped, and not logged, unless ``fail``.
+    """
+    msg.timestamp = time.time()
+    msg.is_rx = False
+    try:
+        bus.send(msg)
+    except can.CanError:
+        if fail:
+            raise
+        return
+    if log is not None:
+        log(msg)

@@ -1,0 +1,267 @@
+"""Design and threshold artifacts on disk (JSON): written by ``design``/``calibrate``, read by
+``simulate`` and the gateway, which refuse an artifact made for another configuration."""
+
+from __future__ import annotations
+
+import json
+import math
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gateway.errors import ConfigError
+from gateway.fdi.decision import Persistence
+from gateway.fdi.thresholds import GatewayThresholds, Thresholds, design_fingerprint
+from gateway.model.system import SystemConfig
+from gateway.synthesis.design import FilterBlock, FilterDesign, Norms, Verification, frozen
+
+DESIGN_FORMAT = "hil-fdi-design/2"
+THRESHOLDS_FORMAT = "hil-fdi-thresholds/1"
+
+
+def _float(x: float) -> float | str:
+    # JSON has no inf/nan; keep them readable and reversible.
+    return x if math.isfinite(x) else str(x)
+
+
+def _unfloat(x: Any) -> float:
+    return float(x)
+
+
+def _norms(n: Norms) -> dict[str, float | str]:
+    return {k: _float(v) for k, v in n.as_dict().items()}
+
+
+def design_to_dict(design: FilterDesign) -> dict[str, Any]:
+    v = design.verification
+    return {
+        "agent_id": design.agent_id,
+        "method": design.method,
+        "members": list(design.members),
+        "dt": design.dt,
+        "matrices": {
+            "A": design.A.tolist(),
+            "B_z": design.B_z.tolist(),
+            "B_u": design.B_u.tolist(),
+            "C": design.C.tolist(),
+            "D_z": design.D_z.tolist(),
+            "A_coast": design.A_coast.tolist(),
+        },
+        "reference": {"k": design.k.tolist(), "poles": design.reference_poles.tolist()},
+        "blocks": [
+            {"agent_id": b.agent_id, "start": b.start, "stop": b.stop, "output": b.output}
+            for b in design.blocks
+        ],
+        "certified": _norms(design.certified),
+        "verification": {
+            "norms": _norms(v.norms),
+            "spectral_radius": _float(v.spectral_radius),
+            "stability_margin": _float(v.stability_margin),
+            "trivial_objective": _float(v.trivial_objective),
+            "objective": _float(v.objective),
+            "margin_over_trivial": _float(v.margin_over_trivial),
+            "accepted": v.accepted,
+            "reasons": list(v.reasons),
+        },
+        "solver": design.solver,
+        "status": design.status,
+        "solve_time": design.solve_time,
+        "model_hash": design.model_hash,
+        "parameters": {k: _float(x) for k, x in design.parameters.items()},
+        "notes": list(design.notes),
+        "fingerprint": design_fingerprint(design),
+    }
+
+
+def design_from_dict(data: dict[str, Any]) -> FilterDesign:
+    try:
+        m = data["matrices"]
+        v = data["verification"]
+
+        def norms(d: dict[str, Any]) -> Norms:
+            return Norms(*(_unfloat(d[k]) for k in ("fault", "disturbance", "command", "joint")))
+
+        design = FilterDesign(
+            method=data["method"],
+            agent_id=int(data["agent_id"]),
+            members=tuple(int(j) for j in data["members"]),
+            dt=None if data["dt"] is None else float(data["dt"]),
+            A=frozen(np.array(m["A"], dtype=float).reshape(len(m["A"]), -1)),
+            B_z=frozen(np.array(m["B_z"], dtype=float).reshape(len(m["B_z"]), -1)),
+            B_u=frozen(np.array(m["B_u"], dtype=float).reshape(len(m["B_u"]), -1)),
+            C=frozen(m["C"]),
+            D_z=frozen(m["D_z"]),
+            A_coast=frozen(np.array(m["A_coast"], dtype=float).reshape(len(m["A_coast"]), -1)),
+            k=frozen(data["reference"]["k"]),
+            reference_poles=frozen(data["reference"]["poles"]),
+            blocks=tuple(FilterBlock(**b) for b in data["blocks"]),
+            certified=norms(data["certified"]),
+            verification=Verification(
+                norms=norms(v["norms"]),
+                spectral_radius=_unfloat(v["spectral_radius"]),
+                stability_margin=_unfloat(v["stability_margin"]),
+                trivial_objective=_unfloat(v["trivial_objective"]),
+                objective=_unfloat(v["objective"]),
+                margin_over_trivial=_unfloat(v["margin_over_trivial"]),
+                accepted=bool(v["accepted"]),
+                reasons=tuple(v["reasons"]),
+            ),
+            solver=str(data["solver"]),
+            status=str(data["status"]),
+            solve_time=float(data["solve_time"]),
+            model_hash=str(data["model_hash"]),
+            parameters={k: _unfloat(x) for k, x in data.get("parameters", {}).items()},
+            notes=tuple(data.get("notes", ())),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"design artifact: malformed gateway entry ({exc!r})") from exc
+    if "fingerprint" in data and data["fingerprint"] != design_fingerprint(design):
+        raise ConfigError(
+            f"design artifact: agent {design.agent_id}: the matrices do not match their"
+            " fingerprint (the file was edited or corrupted)"
+        )
+    return design
+
+
+def save_designs(path: Path, designs: dict[int, FilterDesign], system: SystemConfig) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": DESIGN_FORMAT,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "frame_period": system.frame_period,
+        "model_hash": system.model_hash,
+        "topology": system.topology.as_dict(),
+        "gateways": [design_to_dict(designs[i]) for i in sorted(designs)],
+    }
+    _write_json(path, payload)
+
+
+def _write_json(path: Path, payload: dict[str, Any]) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(payload, indent=1), encoding="utf-8")
+    tmp.replace(path)  # atomic: a reader never sees half a file
+
+
+def _read_json(path: Path, fmt: str, what: str) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the {what} ({exc.strerror})") from exc
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: not a {what} file (invalid JSON: {exc})") from exc
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        got = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise ConfigError(f"{path}: expected a {what} of format '{fmt}', got {got!r}")
+    return data
+
+
+def load_designs(
+    path: Path, system: SystemConfig, *, require_accepted: bool = True
+) -> dict[int, FilterDesign]:
+    """Read a design artifact and check it was made for ``system``."""
+    data = _read_json(path, DESIGN_FORMAT, "design artifact")
+    if data.get("model_hash") != system.model_hash:
+        raise ConfigError(
+            f"{path}: design made for model/topology hash {str(data.get('model_hash'))[:12]},"
+            f" the configuration has {system.model_hash[:12]}: run 'hil-fdi design' again"
+        )
+    if data.get("frame_period") != system.frame_period:
+        raise ConfigError(
+            f"{path}: design made for a frame period of {data.get('frame_period')} s,"
+            f" the configuration has {system.frame_period} s"
+        )
+    designs: dict[int, FilterDesign] = {}
+    for entry in data.get("gateways", []):
+        try:
+            d = design_from_dict(entry)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from exc
+        if require_accepted and not d.accepted:
+            raise ConfigError(
+                f"{path}: the design of agent {d.agent_id} was rejected by its verification"
+                f" ({'; '.join(d.verification.reasons)}); it cannot be deployed"
+            )
+        if d.members != system.topology.monitored(d.agent_id):
+            raise ConfigError(
+                f"{path}: agent {d.agent_id} monitors {list(d.members)} in the design,"
+                f" {list(system.topology.monitored(d.agent_id))} in the configuration"
+            )
+        designs[d.agent_id] = d
+    missing = sorted(set(system.agent_ids) - set(designs))
+    if missing:
+        raise ConfigError(f"{path}: no design for agents {missing}")
+    return designs
+
+
+def save_thresholds(path: Path, thresholds: Thresholds) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": THRESHOLDS_FORMAT,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "model_hash": thresholds.model_hash,
+        "warmup": thresholds.warmup,
+        "margin": thresholds.margin,
+        "persistence": {"k": thresholds.persistence.k, "n": thresholds.persistence.n},
+        "seeds": list(thresholds.seeds),
+        "duration": thresholds.duration,
+        "gateways": [
+            {
+                "agent_id": g.agent_id,
+                "members": list(g.members),
+                "upper": g.upper.tolist(),
+                "lower": g.lower.tolist(),
+                "observed_sup": g.observed_sup.tolist(),
+                "observed_inf": g.observed_inf.tolist(),
+                "design_fingerprint": g.design_fingerprint,
+            }
+            for g in (thresholds.gateways[i] for i in sorted(thresholds.gateways))
+        ],
+    }
+    _write_json(path, payload)
+
+
+def load_thresholds(
+    path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
+) -> Thresholds:
+    """Read thresholds and check they were calibrated for these designs."""
+    data = _read_json(path, THRESHOLDS_FORMAT, "thresholds file")
+    if data.get("model_hash") != system.model_hash:
+        raise ConfigError(
+            f"{path}: thresholds calibrated for another model/topology: run 'hil-fdi calibrate'"
+        )
+    try:
+        gateways = {
+            int(g["agent_id"]): GatewayThresholds(
+                agent_id=int(g["agent_id"]),
+                members=tuple(int(j) for j in g["members"]),
+                upper=np.array(g["upper"], dtype=float),
+                lower=np.array(g["lower"], dtype=float),
+                observed_sup=np.array(g["observed_sup"], dtype=float),
+                observed_inf=np.array(g["observed_inf"], dtype=float),
+                design_fingerprint=str(g["design_fingerprint"]),
+            )
+            for g in data["gateways"]
+        }
+        result = Thresholds(
+            gateways=gateways,
+            persistence=Persistence(int(data["persistence"]["k"]), int(data["persistence"]["n"])),
+            warmup=float(data["warmup"]),
+            margin=float(data["margin"]),
+            seeds=tuple(int(s) for s in data["seeds"]),
+            duration=float(data["duration"]),
+            model_hash=str(data["model_hash"]),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: malformed thresholds file ({exc!r})") from exc
+    for i, design in designs.items():
+        g = result.gateways.get(i)
+        if g is None:
+            raise ConfigError(f"{path}: no thresholds for agent {i}")
+        if g.design_fingerprint != design_fingerprint(design):
+            raise ConfigError(
+                f"{path}: thresholds of agent {i} were calibrated for another design:"
+                " run 'hil-fdi calibrate' again"
+            )
+    return result
