@@ -23,7 +23,7 @@ from gateway.model.system import SystemConfig
 from gateway.store.artifacts import save_designs
 from gateway.synthesis.design import FilterDesign
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 TINY: dict[str, Any] = {
     "name": "tiny",

@@ -38,7 +38,7 @@ from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError, FrameError
 from gateway.store.config import load_system
 
-DBC = Path(__file__).resolve().parents[1] / "dbc" / "hil_fdi.dbc"
+DBC = Path(__file__).resolve().parents[2] / "dbc" / "hil_fdi.dbc"
 AGENTS = (1, 2, 3)
 POSITION_LSB = {1: 2e-16, 2: 1e-11, 3: 2e-17}
 COMMAND_LSB = 1 / 3000
