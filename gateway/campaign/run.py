@@ -41,7 +41,7 @@ from gateway.model.agents import FloatArray, stable_hash
 from gateway.model.system import PaperParameters, SystemConfig
 from gateway.sim.scenario import generate
 from gateway.sim.simulate import simulate
-from gateway.store.artifacts import load_designs, save_designs
+from gateway.store.artifacts import load_designs, make_design, save_designs, write_json
 from gateway.synthesis.design import FilterDesign
 
 Note = Callable[[str], None]
@@ -225,22 +225,13 @@ class CampaignRun:
 def _designs(
     campaign: Campaign, system: SystemConfig, out: Path, note: Note
 ) -> tuple[dict[int, FilterDesign], dict[int, FilterDesign] | None, list[str]]:
-    from gateway.synthesis.methods import (  # noqa: PLC0415 (cvxpy is slow to import)
-        DiscreteSynthesis,
-        PaperSynthesis,
-    )
+    from gateway.synthesis.methods import PaperSynthesis  # noqa: PLC0415 (cvxpy is slow to import)
 
     notes: list[str] = []
     path = out / "design_discrete.json"
     if not path.exists():
         note("designing the deployed discrete filters")
-        outcomes = DiscreteSynthesis().design(system, note)
-        bad = [o.agent_id for o in outcomes if not o.accepted]
-        if bad:
-            from gateway.errors import SynthesisError  # noqa: PLC0415
-
-            raise SynthesisError(f"the discrete designs of agents {bad} failed verification")
-        save_designs(path, {o.agent_id: o.design for o in outcomes if o.design}, system)
+        make_design(path, system, note)
     discrete = load_designs(path, system)
     if "paper" not in campaign.methods:
         return discrete, None, notes
@@ -274,12 +265,6 @@ def _designs(
     return discrete, dict(PaperFilter.from_continuous(paper, system.frame_period).designs), notes
 
 
-def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload, indent=1), encoding="utf-8")
-    tmp.replace(path)  # atomic: an interrupted write never looks finished
-
-
 def _execute(
     units: Iterable[Unit],
     ctx: UnitContext,
@@ -304,7 +289,7 @@ def _execute(
     }
     for fut in as_completed(futures):
         unit, path = futures[fut]
-        _write_json(path, fut.result())
+        write_json(path, fut.result())  # atomic: an interrupted unit never looks finished
         done += 1
         progress(done, len(units), unit.label)
     results = [json.loads(p.read_text(encoding="utf-8")) for p in paths if p.exists()]

@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import json
 import math
+import uuid
+from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gateway.errors import ConfigError
+from gateway.errors import ConfigError, SynthesisError
 from gateway.fdi.decision import Persistence
 from gateway.fdi.thresholds import GatewayThresholds, Thresholds, design_fingerprint
 from gateway.model.system import SystemConfig
@@ -135,13 +137,25 @@ def save_designs(path: Path, designs: dict[int, FilterDesign], system: SystemCon
         "topology": system.topology.as_dict(),
         "gateways": [design_to_dict(designs[i]) for i in sorted(designs)],
     }
-    _write_json(path, payload)
+    write_json(path, payload)
 
 
-def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=1), encoding="utf-8")
-    tmp.replace(path)  # atomic: a reader never sees half a file
+def write_json(path: Path, payload: Mapping[str, Any]) -> None:
+    """Write ``payload`` to ``path`` as JSON, atomically.
+
+    A reader (the gateway loading a design, a resumed campaign looking for a finished unit)
+    sees the previous file or the whole new one, never half of one: the text goes to a
+    temporary file of a unique name in ``path``'s own directory (the same file system, so the
+    final ``replace`` is a rename), which is removed again when the write fails.
+    """
+    tmp = path.with_name(f"{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        with tmp.open("x", encoding="utf-8") as f:
+            f.write(json.dumps(payload, indent=1))
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _read_json(path: Path, fmt: str, what: str) -> dict[str, Any]:
@@ -219,7 +233,7 @@ def save_thresholds(path: Path, thresholds: Thresholds) -> None:
             for g in (thresholds.gateways[i] for i in sorted(thresholds.gateways))
         ],
     }
-    _write_json(path, payload)
+    write_json(path, payload)
 
 
 def load_thresholds(
@@ -265,3 +279,25 @@ def load_thresholds(
                 " run 'hil-fdi calibrate' again"
             )
     return result
+
+
+def make_design(
+    path: Path, system: SystemConfig, progress: Callable[[str], None] | None = None
+) -> None:
+    """Design the deployed (discrete) filter of every gateway, verify it and write the artifact.
+
+    ``hil-fdi`` runs this when a command needs a design and none exists yet, and the
+    campaign for its own copy. ``progress`` is told each step of the synthesis.
+
+    Raises
+    ------
+    SynthesisError
+        If a design fails its independent verification; no artifact is written then.
+    """
+    from gateway.synthesis.methods import DiscreteSynthesis  # noqa: PLC0415 (cvxpy: slow import)
+
+    outcomes = DiscreteSynthesis().design(system, progress)
+    rejected = [o.agent_id for o in outcomes if not o.accepted]
+    if rejected:
+        raise SynthesisError(f"the designs of agents {rejected} failed their verification")
+    save_designs(path, {o.agent_id: o.design for o in outcomes if o.design is not None}, system)
