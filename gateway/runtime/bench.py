@@ -1,0 +1,133 @@
+"""What one gateway costs per cycle, stage by stage (``hil-fdi bench`` prints it).
+
+The frames one gateway receives are made beforehand by the simulated FCC and ECUs, so only the
+gateway is timed: decoding, alignment with the filter and decision, encoding of its own frames
+and the Rerun recording. The figures are wall-clock times of this process; nothing here asserts
+a limit on them.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+from gateway.bus.codec import CommandFrame, FrameCodec, PositionFrame
+from gateway.fdi.monitor import GatewayMonitor
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.runtime.node import GatewayNode
+from gateway.sim.scenario import Signals
+from gateway.synthesis.design import FilterDesign
+from sim_ecus.nodes import FccNode, ecu_for
+
+STAGES = ("decode", "align+filter+decide", "encode", "record")
+
+
+@dataclass(frozen=True, slots=True)
+class GatewayCost:
+    """Seconds one gateway spent in each of :data:`STAGES` over ``cycles`` cycles."""
+
+    agent_id: int
+    cycles: int
+    frames_in: int
+    frames_out: int
+    seconds: Mapping[str, float]
+
+    @property
+    def per_cycle(self) -> dict[str, float]:
+        """Microseconds per cycle of each stage."""
+        return {k: v / self.cycles * 1e6 for k, v in self.seconds.items()}
+
+    @property
+    def total(self) -> float:
+        """Microseconds per cycle of all stages."""
+        return sum(self.per_cycle.values())
+
+    @property
+    def frames_in_per_cycle(self) -> float:
+        return self.frames_in / self.cycles
+
+    @property
+    def frames_out_per_cycle(self) -> float:
+        return self.frames_out / self.cycles
+
+    @property
+    def frames_per_cycle(self) -> float:
+        """Frames in and out per cycle: what the gateway's bus carries for it."""
+        return self.frames_in_per_cycle + self.frames_out_per_cycle
+
+    @property
+    def sustained(self) -> float:
+        """Frames per second the gateway keeps up with on one core."""
+        return self.frames_per_cycle / (self.total * 1e-6)
+
+
+def gateway_cost(
+    system: SystemConfig,
+    codec: FrameCodec,
+    designs: Mapping[int, FilterDesign],
+    thresholds: Thresholds,
+    signals: Signals,
+    cycles: int,
+) -> GatewayCost:
+    """Time the gateway of the first agent over the first ``cycles`` cycles of ``signals``.
+
+    ``cycles`` is cut to the length of ``signals``.
+    """
+    from gateway.store.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
+
+    cycles = min(cycles, signals.cycles)
+    fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
+    ecus = [
+        ecu_for(codec, system.models[j], system.frame_period, signals) for j in system.agent_ids
+    ]
+    # Pre-generate the frames one gateway receives, so only the gateway is timed.
+    frames: list[list[can.Message]] = []
+    for k in range(cycles):
+        cmd = fcc.command(k)
+        frames.append([cmd, *[m for e in ecus for m in e.on_message(cmd)]])
+    i = system.agent_ids[0]
+    th = thresholds.gateways[i]
+    with tempfile.TemporaryDirectory() as tmp:
+        recorder = GatewayRecorder(
+            i, designs[i].members, th.upper, th.lower, "bench", path=Path(tmp) / "bench.rrd"
+        )
+        monitor = GatewayMonitor(designs[i], th, thresholds.persistence, counters=codec.counters)
+        node = GatewayNode(codec, monitor, recorder=recorder)
+        cost = dict.fromkeys(STAGES, 0.0)
+        clock = time.perf_counter
+        sent = 0
+        for batch in frames:
+            for msg in batch:
+                t0 = clock()
+                frame = codec.decode(msg)
+                t1 = clock()
+                if isinstance(frame, CommandFrame):
+                    reports = monitor.on_command(frame.cycle, frame.alive, frame.commands, 0.0)
+                elif isinstance(frame, PositionFrame):
+                    reports = monitor.on_position(
+                        frame.agent, frame.cycle, frame.alive, frame.position, 0.0
+                    )
+                else:
+                    reports = []
+                t2 = clock()
+                node.recorder = None
+                out = node._emit(reports)  # the encode step alone
+                t3 = clock()
+                for r in reports:
+                    recorder.add(r, monitor, node.counters)
+                t4 = clock()
+                sent += len(out)
+                cost["decode"] += t1 - t0
+                cost["align+filter+decide"] += t2 - t1
+                cost["encode"] += t3 - t2
+                cost["record"] += t4 - t3
+        t0 = clock()
+        recorder.close()
+        cost["record"] += clock() - t0
+    return GatewayCost(i, cycles, sum(len(b) for b in frames), sent, cost)
