@@ -14,7 +14,6 @@ import can
 import can.interfaces.virtual
 import pytest
 
-from gateway.cli.main_ import calibration_scenario
 from gateway.fdi.decision import Persistence
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
@@ -24,6 +23,7 @@ from gateway.sim.simulate import simulate
 from gateway.store.config import load_scenario, load_system
 from gateway.synthesis.design import FilterDesign
 from gateway.synthesis.methods import DiscreteSynthesis
+from gateway.workflows import calibration_scenario
 
 
 @pytest.fixture(scope="session")
@@ -143,7 +143,7 @@ def recorded(
     import contextlib
     import io
 
-    from gateway.cli.main_ import main
+    from gateway.cli import main
     from gateway.store.artifacts import save_designs, save_thresholds
 
     root = tmp_path_factory.mktemp("recorded")

@@ -1,5 +1,106 @@
-"""The ``hil-fdi`` command line."""
+"""``hil-fdi``: the command line of the diagnostic gateway (``python -m gateway`` is the same).
 
-from gateway.cli.main_ import main
+Subcommands (``hil-fdi <command> --help`` explains each):
 
-__all__ = ["main"]
+  design     design and verify the residual filters (discrete: deployed; paper: Theorem 1)
+  sweep      Theorem 1 feasibility over a grid of α and φ (the paper's Tables 1-2)
+  calibrate  thresholds (41) from fault-free Monte Carlo runs
+  simulate   the paper's scenario offline: detection table, PNG figures, Rerun recording
+  evaluate   a diagnosis quality campaign: methods side by side, Markdown report, PNGs
+  fcc        simulated flight-control computer (sends the commands: the loop's SYNC)
+  ecu        simulated actuator ECU (answers each command with its position)
+  gateway    the diagnostic gateway of one agent (fault-status frames, recording)
+  demo       the whole rig on the embedded bus (or one process per node on a real bus)
+  replay     diagnose a recorded bus log offline, or play it onto a bus
+  bench      the gateway's cost per cycle and the frame rate it sustains
+
+One module per command, as cantools' ``subparsers``: ``add_subparser(subparsers)`` adds the
+command's parser and sets its ``func`` to ``_do_<command>(args) -> int``. The options several
+commands share are in :mod:`gateway.cli._options`, tables and the progress line in
+:mod:`gateway.cli._output`; the work itself is done by :mod:`gateway.workflows` and the layers
+below it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Protocol
+
+from gateway import __version__
+from gateway.cli import (
+    bench,
+    calibrate,
+    demo,
+    design,
+    ecu,
+    evaluate,
+    fcc,
+    gateway,
+    replay,
+    simulate,
+    sweep,
+)
+from gateway.errors import GatewayError
+
+if TYPE_CHECKING:
+    from gateway.cli._options import Subparsers
+
+
+class Command(Protocol):
+    """A command module."""
+
+    def add_subparser(self, subparsers: Subparsers) -> None: ...
+
+
+COMMANDS: tuple[Command, ...] = (
+    design,
+    sweep,
+    calibrate,
+    simulate,
+    evaluate,
+    fcc,
+    ecu,
+    gateway,
+    demo,
+    replay,
+    bench,
+)
+"""The commands, in the order ``hil-fdi --help`` lists them."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hil-fdi",
+        description="CAN-bus HIL diagnostic gateway: multi-agent fault detection and isolation"
+        " for aircraft actuation systems (Cao et al., Actuators 2022).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for command in COMMANDS:
+        command.add_subparser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``hil-fdi`` with ``argv`` (default: the process's arguments); the exit code.
+
+    0: done; 1: the diagnosis failed (a fault missed, a false alarm, a node process failed);
+    2: bad usage or input (``GatewayError``: configuration, artifact, synthesis); 130:
+    interrupted.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except GatewayError as exc:
+        print(f"hil-fdi {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"hil-fdi {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+__all__ = ["COMMANDS", "build_parser", "main"]

@@ -17,7 +17,7 @@ from gateway.campaign.load import campaign_from_mapping, load_campaign, resolve_
 from gateway.campaign.report import write_report
 from gateway.campaign.run import UnitContext, detectors, run_campaign, run_unit
 from gateway.campaign.spec import Campaign, Unit, calibration_unit, work_units
-from gateway.cli.main_ import main
+from gateway.cli import main
 from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
 from gateway.store.artifacts import save_designs
@@ -227,7 +227,7 @@ def test_campaign_on_another_system_file(tmp_path: Path) -> None:
     import sys
 
     probe = (
-        "import sys; from gateway.cli.main_ import main;"
+        "import sys; from gateway.cli import main;"
         f" rc = main(['evaluate', {str(campaign_file)!r}, '--out', {str(out)!r}]);"
         " print(rc, sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))"
     )

@@ -17,7 +17,7 @@ import pytest
 from conftest import RecordedRun
 
 from gateway.bus.codec import FrameCodec, default_dbc_path
-from gateway.cli.main_ import main
+from gateway.cli import main
 from gateway.errors import ConfigError
 from gateway.logs.audit import Finding, LogAudit
 from gateway.logs.buslog import (

@@ -22,7 +22,7 @@ from conftest import RecordedRun
 from rerun.chunk import RrdReader
 
 from gateway.bus.codec import FrameCodec, default_dbc_path
-from gateway.cli.main_ import main
+from gateway.cli import main
 from gateway.fdi.thresholds import Thresholds
 from gateway.logs.buslog import BusLogWriter, audit_for, read_log
 from gateway.logs.replay import Pacer, gateway_inputs, play_to_bus

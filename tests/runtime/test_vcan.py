@@ -26,7 +26,7 @@ import cantools
 import pytest
 
 from gateway.bus.codec import default_dbc_path
-from gateway.cli.main_ import main
+from gateway.cli import main
 from gateway.store.config import preset_path
 
 pytestmark = pytest.mark.vcan

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.cli.main_ import calibration_scenario
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.sim.outcome import evaluate
@@ -13,6 +12,7 @@ from gateway.sim.scenario import generate
 from gateway.sim.simulate import simulate
 from gateway.store.config import load_scenario
 from gateway.synthesis.design import FilterDesign
+from gateway.workflows import calibration_scenario
 
 VALIDATION_SEEDS = list(range(5000, 5010))
 

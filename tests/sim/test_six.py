@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from gateway.bus.codec import FrameCodec
-from gateway.cli.main_ import calibration_scenario, main
+from gateway.cli import main
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
 from gateway.fdi.thresholds import Thresholds
@@ -27,6 +27,7 @@ from gateway.sim.simulate import SimulationResult, simulate
 from gateway.store.config import load_scenario, load_system, preset_path, read_yaml
 from gateway.synthesis.design import FilterDesign
 from gateway.synthesis.methods import DiscreteSynthesis
+from gateway.workflows import calibration_scenario
 
 SIX = preset_path("six.yaml")
 AILERON = {1: 1, 2: 1, 3: 2, 4: 2, 5: 3, 6: 3}  # as the preset's comments say

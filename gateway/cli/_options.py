@@ -1,0 +1,105 @@
+"""Options several commands share, and what they open: the system configuration, the CAN bus,
+the bus log.
+
+Buses are created here only: ``--interface/--channel/--bitrate`` or, when they are omitted,
+python-can's own configuration (``~/.canrc``, ``CAN_INTERFACE``/``CAN_CHANNEL``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeAlias
+
+import can
+
+from gateway.errors import ConfigError
+from gateway.logs.buslog import FORMATS, BusLogWriter, open_log
+from gateway.workflows import DEMO_SCENARIO
+
+if TYPE_CHECKING:
+    Subparsers: TypeAlias = argparse._SubParsersAction[argparse.ArgumentParser]
+    """What each command module's ``add_subparser`` adds its parser to."""
+
+
+def add_config_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="system configuration YAML (default: the paper preset in the package)",
+    )
+
+
+def add_bus_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("CAN bus (python-can; omitted: its config file / CAN_* variables)")
+    g.add_argument("--interface", default=None, help="python-can interface, e.g. socketcan, pcan")
+    g.add_argument("--channel", default=None, help="channel, e.g. vcan0, can0, PCAN_USBBUS1")
+    g.add_argument("--bitrate", type=int, default=None, help="bit rate, e.g. 1000000")
+
+
+def add_node_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a simulated node (fcc, ecu): configuration, bus and scenario."""
+    add_config_argument(p)
+    add_bus_arguments(p)
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help=f"scenario YAML (default: gateway/presets/{DEMO_SCENARIO})",
+    )
+
+
+def add_log_arguments(p: argparse.ArgumentParser, default: str | None = None) -> None:
+    g = p.add_argument_group("bus log (python-can's writers, format by suffix)")
+    g.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="write every frame seen and sent to this file: "
+        + ", ".join(f"{s} {d}" for s, d in FORMATS.items())
+        + (f" (default {default})" if default else ""),
+    )
+    g.add_argument(
+        "--log-max-bytes",
+        type=int,
+        default=0,
+        help="rotate the log when it reaches this size (default 0: never; not for .mf4)",
+    )
+
+
+def open_bus(args: argparse.Namespace) -> can.BusABC:
+    kwargs: dict[str, Any] = {}
+    if args.interface:
+        kwargs["interface"] = args.interface
+    if args.channel:
+        kwargs["channel"] = args.channel
+    if args.bitrate:
+        kwargs["bitrate"] = args.bitrate
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, NotImplementedError) as exc:
+        raise ConfigError(
+            f"cannot open the CAN bus {kwargs or '(python-can defaults)'}: {exc}"
+        ) from exc
+
+
+def open_log_and_bus(args: argparse.Namespace) -> tuple[BusLogWriter | None, can.BusABC]:
+    """The node's ``--log`` (if any) and its bus; the log is closed again if the bus fails."""
+    log = open_log(args.log, args.log_max_bytes)
+    try:
+        return log, open_bus(args)
+    except ConfigError:
+        if log is not None:
+            log.close()
+        raise
+
+
+def close_log(log: BusLogWriter | None, name: str = "") -> None:
+    """Close a node's ``--log`` and say on stderr what it holds."""
+    if log is None:
+        return
+    log.close()
+    rotated = f", rotated into {len(log.files)} files" if log.rotated else ""
+    print(f"{name or 'bus log'}: {log.frames} frames in {log.path}{rotated}", file=sys.stderr)

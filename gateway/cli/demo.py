@@ -1,0 +1,270 @@
+"""``hil-fdi demo``: the whole rig, on the embedded virtual bus or one process per node.
+
+The verdicts are read off the gateways' status frames on the bus (``docs/frames.md``), the loop
+runs at the FCC's SYNC (``docs/timing.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from gateway.bus.codec import FrameCodec, bus_load
+from gateway.cli._options import add_bus_arguments, add_config_argument, add_log_arguments, open_bus
+from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis
+from gateway.logs.buslog import BusLogWriter, open_log
+from gateway.model.system import SystemConfig
+from gateway.runtime.node import GatewayNode, StatusObserver
+from gateway.runtime.rig import build_and_run
+from gateway.sim.scenario import Scenario, Signals
+from gateway.store.config import load_scenario, load_system, preset_path
+from gateway.workflows import (
+    DEFAULT_DESIGN,
+    DEFAULT_THRESHOLDS,
+    DEMO_SCENARIO,
+    ensure_design,
+    ensure_thresholds,
+    hil_codec,
+    hil_scenario,
+)
+
+if TYPE_CHECKING:
+    from gateway.cli._options import Subparsers
+
+
+def _print_summary(
+    system: SystemConfig,
+    scenario: Scenario,
+    observer: StatusObserver,
+    signals: Signals,
+    cycles: int,
+    gateways: dict[int, GatewayNode],
+    recordings: Sequence[Path],
+    out_dir: Path,
+    elapsed: float,
+    log: BusLogWriter | None = None,
+) -> int:
+    outcome_table, verdict, code = bus_diagnosis(system, scenario, observer, signals, cycles)
+    print(
+        f"\nHIL run '{scenario.name}': {cycles} cycles of {system.frame_period * 1e3:g} ms"
+        f" in {elapsed:.1f} s; verdicts decoded from the GW_Status frames on the bus:"
+    )
+    print(outcome_table)
+    codec = FrameCodec(agents=system.agent_ids)
+    load = bus_load({fid: 1.0 / period for fid, period in codec.cycle_times().items()}, 1_000_000)
+    print(
+        f"\nbus load at 1 Mbit/s with the DBC cycle times: {load.frames_per_second:,.0f}"
+        f" frames/s, {load.load:.1%} without stuff bits, {load.load_worst:.1%} worst case"
+        f" (ceiling {load.max_frames_per_second:,.0f}-{load.max_frames_per_second_worst:,.0f}"
+        " frames/s; on-change status frames come on top)"
+    )
+    for i, g in gateways.items():
+        print(
+            f"gateway {i}: {g.reports} cycles, bad frames {g.counters.bad or 0},"
+            f" events: {'; '.join(g.events) or 'none'}"
+        )
+    if recordings:
+        print(
+            f"\nrecordings: {' '.join(str(p) for p in recordings)}"
+            f"\nopen them together: rerun {out_dir}/*.rrd"
+        )
+    if log is not None:
+        files = " ".join(str(f) for f in log.files)
+        print(f"bus log: {log.frames} frames in {files}\nreplay it: hil-fdi replay {log.path}")
+    print(verdict)
+    return code
+
+
+def _do_demo(args: argparse.Namespace) -> int:
+    system = load_system(args.config)
+    hil_codec(system)
+    scenario_path = args.scenario or preset_path(DEMO_SCENARIO)
+    scenario = load_scenario(scenario_path)
+    designs = ensure_design(system, args.design or DEFAULT_DESIGN, REPORTER)
+    thresholds = ensure_thresholds(
+        system, designs, args.thresholds or DEFAULT_THRESHOLDS, load_scenario(), REPORTER
+    )
+    out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-demo")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    recording_id = f"hil-fdi-{uuid.uuid4()}"
+    log = None if args.no_log else open_log(args.log or out_dir / "bus.log", args.log_max_bytes)
+    started = time.perf_counter()
+    try:
+        if args.interface is None and args.channel is None:
+            progress = ProgressLine(f"demo on the embedded virtual bus ({scenario.duration:g} s)")
+            run = build_and_run(
+                system,
+                designs,
+                thresholds,
+                scenario,
+                record_dir=out_dir,
+                recording_id=recording_id,
+                progress=progress.update,
+                log=log,
+            )
+            if log is not None:
+                log.close()  # complete before the summary points at it
+            return _print_summary(
+                system,
+                scenario,
+                run.observer,
+                run.signals,
+                run.cycles,
+                run.gateways,
+                run.recordings,
+                out_dir,
+                time.perf_counter() - started,
+                log,
+            )
+        return _demo_processes(args, system, scenario, scenario_path, out_dir, recording_id, log)
+    finally:
+        if log is not None:
+            log.close()
+
+
+def _demo_processes(
+    args: argparse.Namespace,
+    system: SystemConfig,
+    scenario: Scenario,
+    scenario_path: Path,
+    out_dir: Path,
+    recording_id: str,
+    log: BusLogWriter | None = None,
+) -> int:
+    """One OS process per node on a real bus; this process watches the status frames and logs
+    every frame it sees (``log``)."""
+    exe = [sys.executable, "-m", "gateway"]
+    bus_args: list[str] = []
+    for flag, value in (
+        ("--interface", args.interface),
+        ("--channel", args.channel),
+        ("--bitrate", str(args.bitrate) if args.bitrate else None),
+    ):
+        if value:
+            bus_args += [flag, value]
+    common = [*bus_args, "--scenario", str(scenario_path)]
+    if args.config:
+        common += ["--config", str(args.config)]
+    design = str(args.design or DEFAULT_DESIGN)
+    thresholds = str(args.thresholds or DEFAULT_THRESHOLDS)
+    procs: list[subprocess.Popen[bytes]] = []
+    logs = out_dir / "logs"
+    logs.mkdir(exist_ok=True)
+
+    def spawn(name: str, argv: list[str]) -> None:
+        log = (logs / f"{name}.log").open("wb")
+        procs.append(subprocess.Popen([*exe, *argv], stdout=log, stderr=subprocess.STDOUT))
+
+    codec = FrameCodec(agents=system.agent_ids)
+    observer = StatusObserver(codec)
+    bus = open_bus(args)
+    try:
+        for i in system.agent_ids:
+            spawn(
+                f"gateway_{i}",
+                [
+                    "gateway",
+                    "--agent",
+                    str(i),
+                    *bus_args,
+                    "--design",
+                    design,
+                    "--thresholds",
+                    thresholds,
+                    "--record",
+                    str(out_dir),
+                    "--recording-id",
+                    recording_id,
+                    "--idle-timeout",
+                    "3",
+                    *(["--config", str(args.config)] if args.config else []),
+                ],
+            )
+        for j in system.agent_ids:
+            spawn(f"ecu_{j}", ["ecu", "--agent", str(j), *common, "--idle-timeout", "3"])
+        time.sleep(args.start_delay)
+        spawn("fcc", ["fcc", *common])
+        started = time.perf_counter()
+        fcc_proc = procs[-1]
+
+        def watch() -> None:
+            msg = bus.recv(timeout=0.1)
+            if msg is not None:
+                observer.on_message(msg)
+                if log is not None:
+                    log(msg)
+
+        while fcc_proc.poll() is None:
+            watch()
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and any(p.poll() is None for p in procs):
+            watch()
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        bus.shutdown()
+        if log is not None:
+            log.close()
+    failed = [(p.args, p.returncode) for p in procs if p.returncode not in (0, -15)]
+    if failed:
+        print(f"node processes failed: {failed}; logs in {logs}", file=sys.stderr)
+    _, signals = hil_scenario(system, scenario_path)
+    code = _print_summary(
+        system,
+        scenario,
+        observer,
+        signals,
+        signals.cycles,
+        {},
+        sorted(out_dir.glob("gateway_*.rrd")),
+        out_dir,
+        time.perf_counter() - started,
+        log,
+    )
+    return code or (1 if failed else 0)
+
+
+def add_subparser(subparsers: Subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="the whole rig: FCC, 3 ECUs, 3 gateways, summary table",
+        description="Run the paper scenario (cut at 44 s) through the FCC, the"
+        " ECUs and the gateways. Default: all nodes in this process on"
+        " python-can's embedded virtual bus. With --interface/--channel: one"
+        " process per node on that bus (e.g. socketcan vcan0).",
+    )
+    add_config_argument(p)
+    add_bus_arguments(p)
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help=f"scenario YAML (default gateway/presets/{DEMO_SCENARIO})",
+    )
+    p.add_argument("--design", type=Path, default=None, help="design artifact (made if missing)")
+    p.add_argument("--thresholds", type=Path, default=None, help="thresholds (made if missing)")
+    p.add_argument(
+        "--out-dir", type=Path, default=None, help="recordings and logs (default runs/<time>-demo)"
+    )
+    add_log_arguments(p, default="<out-dir>/bus.log")
+    p.add_argument("--no-log", action="store_true", help="do not log the bus")
+    p.add_argument(
+        "--start-delay",
+        type=float,
+        default=2.0,
+        help="multi-process: seconds for the nodes to start before the SYNC",
+    )
+    p.set_defaults(func=_do_demo)

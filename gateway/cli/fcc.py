@@ -1,0 +1,59 @@
+"""``hil-fdi fcc``: the simulated flight-control computer, which sends the commands.
+
+Its command frame is the loop's SYNC: its cycle counter clocks every other node (the rig's
+timing model is described in ``docs/timing.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import TYPE_CHECKING
+
+from gateway.cli._options import add_log_arguments, add_node_arguments, close_log, open_log_and_bus
+from gateway.cli._output import ProgressLine
+from gateway.runtime.node import Shutdown, run_fcc
+from gateway.store.config import load_system
+from gateway.workflows import hil_codec, hil_scenario
+from sim_ecus.nodes import FccNode
+
+if TYPE_CHECKING:
+    from gateway.cli._options import Subparsers
+
+
+def _do_fcc(args: argparse.Namespace) -> int:
+    system = load_system(args.config)
+    codec = hil_codec(system)
+    _, signals = hil_scenario(system, args.scenario)
+    fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
+    cycles = args.cycles or signals.cycles
+    log, bus = open_log_and_bus(args)
+    progress = ProgressLine("fcc")
+    try:
+        with Shutdown() as stop:
+            stop.wait(args.start_delay)
+            done = run_fcc(bus, fcc, system.frame_period, cycles, stop, progress.update, log)
+    finally:
+        bus.shutdown()
+        close_log(log)  # complete also on SIGINT/SIGTERM: Shutdown only set the event
+    print(f"fcc: sent {done} commands at {1 / system.frame_period:g} Hz", file=sys.stderr)
+    return 0
+
+
+def add_subparser(subparsers: Subparsers) -> None:
+    p = subparsers.add_parser(
+        "fcc",
+        help="flight-control computer: sends the commands (SYNC)",
+        description="Send FCC_Command every frame period with the scenario's"
+        " commands; its cycle counter clocks the loop.",
+    )
+    add_node_arguments(p)
+    add_log_arguments(p)
+    p.add_argument("--cycles", type=int, default=None, help="cycles to send (default: scenario)")
+    p.add_argument(
+        "--start-delay",
+        type=float,
+        default=0.0,
+        help="seconds to wait before the first SYNC (default 0)",
+    )
+    p.set_defaults(func=_do_fcc)

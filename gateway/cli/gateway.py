@@ -1,0 +1,136 @@
+"""``hil-fdi gateway``: the diagnostic gateway of one agent (fault-status frames, recording).
+
+The deadline, warm-up and watchdog options follow the rig's timing model (``docs/timing.md``);
+the frames it reads and sends are laid out in ``docs/frames.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from gateway.bus.codec import FrameCodec
+from gateway.cli._options import (
+    add_bus_arguments,
+    add_config_argument,
+    add_log_arguments,
+    close_log,
+    open_log_and_bus,
+)
+from gateway.errors import ConfigError
+from gateway.fdi.monitor import MonitorConfig
+from gateway.model.system import SystemConfig
+from gateway.runtime.node import GatewayNode, Shutdown, run_node
+from gateway.runtime.rig import make_gateway_node
+from gateway.store.artifacts import load_designs, load_thresholds
+from gateway.store.config import load_system
+from gateway.workflows import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, hil_codec
+
+if TYPE_CHECKING:
+    from gateway.cli._options import Subparsers
+
+
+def _make_gateway(args: argparse.Namespace, system: SystemConfig, codec: FrameCodec) -> GatewayNode:
+    designs = load_designs(args.design or DEFAULT_DESIGN, system)
+    thresholds = load_thresholds(args.thresholds or DEFAULT_THRESHOLDS, system, designs)
+    if args.agent not in designs:
+        raise ConfigError(f"--agent: expected one of {sorted(designs)}, got {args.agent}")
+    return make_gateway_node(
+        args.agent,
+        designs,
+        thresholds,
+        codec,
+        monitor=MonitorConfig(args.deadline_cycles, args.warmup_cycles),
+        record_dir=Path(args.record) if args.record else None,
+        recording_id=args.recording_id,
+        connect=args.connect,
+    )
+
+
+def _do_gateway(args: argparse.Namespace) -> int:
+    system = load_system(args.config)
+    codec = hil_codec(system)
+    node = _make_gateway(args, system, codec)
+    try:
+        log, bus = open_log_and_bus(args)
+    except ConfigError:
+        node.close()
+        raise
+    try:
+        with Shutdown() as stop:
+            print(
+                f"gateway {args.agent}: listening on {bus.channel_info}",
+                file=sys.stderr,
+                flush=True,
+            )
+            run_node(
+                bus,
+                node,
+                stop,
+                idle_timeout=args.idle_timeout,
+                period=system.frame_period,
+                log=log,
+            )
+    finally:
+        node.close()  # flushes the recording and the log, also on SIGINT/SIGTERM
+        bus.shutdown()
+        close_log(log, f"gateway {args.agent}")
+    h = node.monitor.health
+    print(
+        f"gateway {args.agent}: {node.reports} cycles,"
+        f" states {[s.name for s in node.monitor.states]},"
+        f" bad frames {node.counters.bad}, missing "
+        f"{ {s: v.missing for s, v in h.items()} }",
+        file=sys.stderr,
+    )
+    for event in node.events[-20:]:
+        print(f"gateway {args.agent}: {event}", file=sys.stderr)
+    return 0
+
+
+def add_subparser(subparsers: Subparsers) -> None:
+    p = subparsers.add_parser(
+        "gateway",
+        help="one diagnostic gateway: residuals and fault status",
+        description="Gateway of agent --agent N: decode commands and positions,"
+        " form z_i, run the filter, decide per monitored agent and send"
+        " GW_Status_N (every 10 ms and on change) and GW_Residual_N.",
+    )
+    add_config_argument(p)
+    add_bus_arguments(p)
+    add_log_arguments(p)
+    p.add_argument("--agent", type=int, required=True, help="agent id of this gateway")
+    p.add_argument("--design", type=Path, default=None, help="design artifact")
+    p.add_argument("--thresholds", type=Path, default=None, help="thresholds file")
+    p.add_argument("--record", default=None, help="directory for gateway_<N>.rrd")
+    p.add_argument(
+        "--connect",
+        default=None,
+        help="also stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy",
+    )
+    p.add_argument(
+        "--recording-id",
+        default="hil-fdi",
+        help="shared by all processes of one run, so the viewer shows them together",
+    )
+    p.add_argument(
+        "--deadline-cycles",
+        type=int,
+        default=2,
+        help="a position frame must arrive before the SYNC this many cycles later",
+    )
+    p.add_argument(
+        "--warmup-cycles",
+        type=int,
+        default=200,
+        help="cycles of NOT_READY after start and after a source comes back",
+    )
+    p.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=None,
+        help="exit this many seconds after the last frame (default: run until a signal)",
+    )
+    p.set_defaults(func=_do_gateway)
