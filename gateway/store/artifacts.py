@@ -1,5 +1,10 @@
 """Design and threshold artifacts on disk (JSON): written by ``design``/``calibrate``, read by
-``simulate`` and the gateway, which refuse an artifact made for another configuration."""
+``simulate`` and the gateway, which refuse an artifact made for another configuration.
+
+Every JSON file of the project (these artifacts, the campaign's unit results) is written by
+:func:`write_json`, atomically; :func:`make_design` is the one design-verify-save of the
+deployed filters.
+"""
 
 from __future__ import annotations
 
