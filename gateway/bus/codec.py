@@ -31,7 +31,7 @@ Decoding (the receiver) returns ``None`` for traffic this codec does not handle 
 - ``"range"``: a raw value outside the signal's [min, max] or not in its value table (the most
   negative raw value of every signed signal is outside its range and so marks invalid data).
 
-The receive loop catches these, counts them and carries on (CONVENTIONS.md: one malformed
+The receive loop catches these, counts them and carries on (docs/conventions.md: one malformed
 frame must not stop a gateway).
 
 CRC: CRC-8 SAE J1850 (polynomial 0x1D, start 0xFF, final XOR 0xFF) over the Data ID (the

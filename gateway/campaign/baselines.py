@@ -179,7 +179,8 @@ def kalman_gains(system: SystemConfig, agent_id: int) -> KalmanGains:
     """Solve the filter DARE for agent ``agent_id`` on its exact discrete model.
 
     States are balanced (:func:`gateway.model.lti.balancing_scale`) and the output counted in
-    LSBs so that the Riccati equation is solved on entries of moderate size (DESIGN.md §4).
+    LSBs so that the Riccati equation is solved on entries of moderate size (docs/numerics.md,
+    Scaling).
     """
     model = system.models[agent_id]
     disc = discretize(model, system.frame_period)

@@ -8,7 +8,8 @@
 #   disturbances only as figures; we size each so that its low-frequency effect on the position
 #   is 5 % of a unit command's (|G_d(0)| d_max = 0.05 |G_u(0)|). This is our choice.
 # reference_bandwidth_hz: corner of the first-order reference M(z) that residual j must track
-#   (K M(z) in DESIGN.md section 3); chosen per agent from its fault-to-position response.
+#   (K M(z) in docs/paper.md, "γ1 ≥ 1 with a static K"); chosen per agent from its
+#   fault-to-position response.
 frame_period: 0.001
 agents:
   - id: 1

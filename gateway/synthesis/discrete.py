@@ -1,7 +1,8 @@
 """The deployed design: a discrete-time residual generator at the CAN frame period.
 
-Per DESIGN.md sections 3-4, it departs from the paper's continuous filter (12) where the paper
-cannot work on a rig, and says so:
+As docs/paper.md (Errors in the paper and how the code handles them) and docs/numerics.md
+explain, it departs from the paper's continuous filter (12) where the paper cannot work on a
+rig, and says so:
 
 * **Exact sampling.** Each agent is discretised by ZOH at the frame period (its lightly damped
   modes at 549 Hz and 46.5 kHz lie above the Nyquist frequency of a 1 kHz frame rate).

@@ -194,8 +194,8 @@ def paper_design(
 def solve_with_fallback(problem: cp.Problem, time_limit: float | None = None) -> tuple[str, str]:
     """Clarabel first; SCS when Clarabel stops on a numerical error.
 
-    The paper's optimum is degenerate (see the design notes: ``H = 0`` is optimal), which
-    Clarabel's interior point method does not always survive. SCS's answer is no more trusted
+    The paper's optimum is degenerate (``H = 0`` is optimal; docs/numerics.md, Trivial optima),
+    which Clarabel's interior point method does not always survive. SCS's answer is no more trusted
     than Clarabel's: the design is verified independently either way. Returns
     ``(solver, status)``; ``status`` carries the solver's reason when nothing was solved.
     """

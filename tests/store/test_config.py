@@ -30,7 +30,7 @@ def test_preset_matches_the_paper(system: SystemConfig) -> None:
     for m in (m1, m2, m3):
         np.testing.assert_array_equal(m.B_f, m.B_u)  # the paper: B_f = B_u
         assert not m.A.flags.writeable
-    # DC gains quoted in DESIGN.md section 4.
+    # DC gains quoted in docs/numerics.md, Scaling.
     assert m1.dc_gain("u") == pytest.approx(7.9e-8, rel=0.01)
     assert m2.dc_gain("u") == pytest.approx(4.4e-3, rel=0.01)
     assert m3.dc_gain("u") == pytest.approx(7.8e-9, rel=0.01)

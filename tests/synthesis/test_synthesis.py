@@ -101,7 +101,8 @@ def test_paper_theorem1_gives_an_honest_result(system: SystemConfig) -> None:
     assert result.design is not None, result.status
     d = verify(result.design, system.models, system.paper.lambdas)
     v = d.verification
-    # DESIGN.md §3: with static K and strictly proper T_rf, γ1 >= ||K|| >= 1 ...
+    # docs/paper.md, "γ1 ≥ 1 with a static K": with static K and strictly proper T_rf,
+    # γ1 >= ||K|| >= 1 ...
     assert v.norms.fault >= 1.0 - 1e-6
     assert v.norms.fault <= 1.01 * d.certified.fault
     # ... so Theorem 1 cannot beat r = 0, and the verification says so.
