@@ -282,9 +282,9 @@ class Encoded(NamedTuple):
 def default_dbc_path() -> Path:
     """Locate ``hil_fdi.dbc``.
 
-    Looks in the checkout the package runs from (``<repo>/dbc``: a source tree or an editable
-    install), then inside the installed package (``gateway/dbc``, if it is shipped as package
-    data).
+    Looks inside the installed package first (``gateway/dbc``: the build copies the
+    repository's ``dbc/`` there, see ``setup.py``), then in the checkout the package runs from
+    (``<repo>/dbc``: a source tree or an editable install, where the package has no copy).
 
     Returns
     -------
@@ -297,8 +297,8 @@ def default_dbc_path() -> Path:
         If none exists; the message lists the places searched.
     """
     candidates = (
-        Path(__file__).resolve().parents[2] / "dbc" / DBC_NAME,
         Path(str(resources.files("gateway"))) / "dbc" / DBC_NAME,
+        Path(__file__).resolve().parents[2] / "dbc" / DBC_NAME,
     )
     for candidate in candidates:
         if candidate.is_file():
