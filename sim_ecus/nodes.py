@@ -20,7 +20,8 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from gateway.bus.codec import CommandFrame, FrameCodec
+from gateway.bus.codec import FrameCodec
+from gateway.bus.frames import CommandFrame
 from gateway.bus.protocol import EcuStatus
 from gateway.errors import FrameError
 from gateway.model.agents import AgentModel, FloatArray

@@ -1,1 +1,2 @@
-"""The CAN bus edge: the DBC codec of the HIL bus (frames, CRC, bus load)."""
+"""The CAN bus edge: the DBC codec of the HIL bus (``codec``), its frame values (``frames``),
+E2E CRC (``e2e``), bus load (``load``), protocol facts (``protocol``) and health counters."""

@@ -1,4 +1,4 @@
-"""Codec of the HIL bus (``dbc/hil_fdi.dbc``): frames, E2E CRC and bus load.
+"""Codec of the HIL bus (``dbc/hil_fdi.dbc``): the DBC compiled once, frames encoded and decoded.
 
 The DBC is loaded once with ``strict=True``; every message and signal a node needs is resolved
 at construction and compiled into a bit layout (start bit, width, sign, scale, raw range).
@@ -31,133 +31,49 @@ Decoding (the receiver) returns ``None`` for traffic this codec does not handle 
 - ``"range"``: a raw value outside the signal's [min, max] or not in its value table (the most
   negative raw value of every signed signal is outside its range and so marks invalid data).
 
-The receive loop catches these, counts them and carries on (CONVENTIONS.md: one malformed
-frame must not stop a gateway).
+The receive loop catches these, counts them and carries on: one malformed frame must not stop
+a gateway.
 
-CRC: CRC-8 SAE J1850 (polynomial 0x1D, start 0xFF, final XOR 0xFF) over the Data ID (the
-11-bit frame id as 2 bytes, little-endian) followed by data bytes 1..7; the CRC is byte 0.
-This follows AUTOSAR E2E Profile 1 (Data ID mode "both bytes"); the alive counter is the E2E
-counter. Its check on the receive side (a jump of more than the allowed gap) belongs to the
-receiver's state, not to this stateless codec.
+The E2E CRC is :mod:`gateway.bus.e2e`, the frame values are :mod:`gateway.bus.frames` and the
+bus load is :mod:`gateway.bus.load`. This module stays over 500 lines because :class:`FrameCodec`
+is one unit: its compile step lays out each frame's fields in the order in which its encoders
+and decoders index them, so both sides of that layout are kept in one class.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from importlib import resources
 from pathlib import Path
-from typing import Final, Literal, NamedTuple
+from typing import Final
 
 import can
 import cantools
 
+from gateway.bus.e2e import data_id_register, e2e_crc_from
+from gateway.bus.frames import (
+    DATA_LENGTH,
+    FRAME_KINDS,
+    BadFrameError,
+    CommandFrame,
+    Encoded,
+    Frame,
+    FrameKind,
+    PositionFrame,
+    ResidualFrame,
+    StatusFrame,
+)
 from gateway.bus.protocol import AgentState, Counter, Counters, EcuStatus
-from gateway.errors import ConfigError, FrameError
+from gateway.errors import ConfigError
 
 DBC_NAME: Final = "hil_fdi.dbc"
 
-FrameKind = Literal["command", "position", "status", "residual"]
-FrameErrorKind = Literal["length", "crc", "range", "format"]
-
-FRAME_KINDS: Final[tuple[FrameKind, ...]] = ("command", "position", "status", "residual")
-DATA_LENGTH: Final = 8
-
-
 _ECU_STATUS: Final = {s.value: s for s in EcuStatus}
 _AGENT_STATE: Final = {s.value: s for s in AgentState}
-
-
-class BadFrameError(FrameError):
-    """A frame that cannot be encoded or decoded.
-
-    Parameters
-    ----------
-    kind
-        ``"length"``, ``"crc"``, ``"range"`` or ``"format"``.
-    frame
-        Name of the frame (DBC message name, or a description such as ``"error frame"``).
-    frame_id
-        Its arbitration id.
-    detail
-        What was expected and what was seen.
-    """
-
-    def __init__(self, kind: FrameErrorKind, frame: str, frame_id: int, detail: str) -> None:
-        super().__init__(f"{frame} (0x{frame_id:03X}): {detail}")
-        self.kind: FrameErrorKind = kind
-        self.frame = frame
-        self.frame_id = frame_id
-
-
-# --- CRC ---------------------------------------------------------------------------------------
-
-_CRC8_POLY: Final = 0x1D
-_CRC8_INIT: Final = 0xFF
-_CRC8_XOROUT: Final = 0xFF
-
-
-def _crc8_table(poly: int) -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        reg = byte
-        for _ in range(8):
-            reg = ((reg << 1) ^ poly) & 0xFF if reg & 0x80 else (reg << 1) & 0xFF
-        table.append(reg)
-    return tuple(table)
-
-
-_CRC8_TABLE: Final = _crc8_table(_CRC8_POLY)
-
-
-def _crc8_update(register: int, data: Iterable[int]) -> int:
-    """Run the CRC-8 register (polynomial 0x1D, MSB first, no reflection) over ``data``."""
-    table = _CRC8_TABLE
-    for byte in data:
-        register = table[register ^ byte]
-    return register
-
-
-def crc8_j1850(data: bytes | bytearray) -> int:
-    """CRC-8 SAE J1850 of ``data``.
-
-    Polynomial 0x1D, initial value 0xFF, no reflection, final XOR 0xFF (the CRC-8 of the
-    AUTOSAR CRC library, ``Crc_CalculateCRC8``). Check value: ``crc8_j1850(b"123456789")``
-    is 0x4B.
-
-    Parameters
-    ----------
-    data
-        The bytes to protect.
-
-    Returns
-    -------
-    int
-        The CRC, 0..255.
-    """
-    return _crc8_update(_CRC8_INIT, data) ^ _CRC8_XOROUT
-
-
-def e2e_crc(frame_id: int, data: bytes | bytearray) -> int:
-    """E2E CRC of a frame: CRC-8 SAE J1850 over the Data ID then data bytes 1..7.
-
-    Parameters
-    ----------
-    frame_id
-        The 11-bit frame id, used as the 16-bit Data ID (little-endian).
-    data
-        The 8 data bytes; byte 0 (the CRC itself) is not covered.
-
-    Returns
-    -------
-    int
-        The value byte 0 must hold.
-    """
-    register = _crc8_update(_CRC8_INIT, frame_id.to_bytes(2, "little"))
-    return _crc8_update(register, data[1:]) ^ _CRC8_XOROUT
 
 
 # --- Compiled layout ---------------------------------------------------------------------------
@@ -194,89 +110,6 @@ class _Layout:
     crc_register: int | None  # CRC register after the Data ID; None: no CRC in this frame
     fields: tuple[_Field, ...]
     slots: tuple[int, ...]  # command agents, status slots or residual component numbers
-
-
-@dataclass(frozen=True, slots=True)
-class CommandFrame:
-    """``FCC_Command``: the SYNC of the loop.
-
-    Attributes
-    ----------
-    cycle
-        SYNC cycle counter (0..4095, wraps).
-    alive
-        E2E alive counter (0..15, wraps).
-    commands
-        Command ``u_q`` (command units) for each agent ``q`` of the codec.
-    """
-
-    cycle: int
-    alive: int
-    commands: dict[int, float]
-
-
-@dataclass(frozen=True, slots=True)
-class PositionFrame:
-    """``ECU_Position_q``: position of agent ``q`` for one command cycle."""
-
-    agent: int
-    cycle: int
-    alive: int
-    status: EcuStatus
-    position: float
-
-
-@dataclass(frozen=True, slots=True)
-class StatusFrame:
-    """``GW_Status_q``: the verdicts of gateway ``agent`` about every agent slot of the frame.
-
-    ``states`` holds every slot of the frame (1..6 in ``hil_fdi.dbc``), including those the
-    gateway reports as ``NOT_MONITORED``.
-    """
-
-    agent: int
-    cycle: int
-    alive: int
-    states: dict[int, AgentState]
-    fault_mask: int
-
-
-@dataclass(frozen=True, slots=True)
-class ResidualFrame:
-    """``GW_Residual_q``: residual components of gateway ``agent`` (monitoring only).
-
-    ``residuals`` is in the gateway's monitored order (own agent first, then its neighbours)
-    and always has as many entries as the frame has components (3); a gateway with fewer
-    components sends the remaining ones as 0.
-    """
-
-    agent: int
-    cycle: int
-    residuals: tuple[float, ...]
-
-
-Frame = CommandFrame | PositionFrame | StatusFrame | ResidualFrame
-
-
-class Encoded(NamedTuple):
-    """An encoded frame and what had to be clamped to fit it.
-
-    Attributes
-    ----------
-    message
-        The frame, ready for ``bus.send``.
-    clamped
-        Names of the signals whose value was outside the signal range and was sent clamped to
-        it (empty when nothing was clamped).
-    """
-
-    message: can.Message
-    clamped: tuple[str, ...]
-
-    @property
-    def saturated(self) -> bool:
-        """Whether any value was clamped."""
-        return bool(self.clamped)
 
 
 def default_dbc_path() -> Path:
@@ -509,7 +342,7 @@ class FrameCodec:
             raise ConfigError(
                 f"{self.path}: {message.name}.CRC: expected an unsigned 8-bit signal in byte 0"
             )
-        return _crc8_update(_CRC8_INIT, message.frame_id.to_bytes(2, "little"))
+        return data_id_register(message.frame_id)
 
     def _slots(self, message: cantools.database.can.Message, prefix: str) -> tuple[int, ...]:
         slots = []
@@ -635,7 +468,7 @@ class FrameCodec:
             word |= (raw & field.mask) << field.start
         data = bytearray(word.to_bytes(DATA_LENGTH, "little"))
         if layout.crc_register is not None:
-            data[0] = _crc8_update(layout.crc_register, data[1:]) ^ _CRC8_XOROUT
+            data[0] = e2e_crc_from(layout.crc_register, data)
         return can.Message(
             arbitration_id=layout.frame_id, is_extended_id=False, dlc=DATA_LENGTH, data=data
         )
@@ -904,7 +737,7 @@ class FrameCodec:
                 f"expected DLC 8, got DLC {msg.dlc} with {len(data)} data bytes",
             )
         if layout.crc_register is not None:
-            crc = _crc8_update(layout.crc_register, data[1:]) ^ _CRC8_XOROUT
+            crc = e2e_crc_from(layout.crc_register, data)
             if crc != data[0]:
                 raise BadFrameError(
                     "crc",
@@ -997,116 +830,3 @@ def _fault_mask(slots: Sequence[int], values: Sequence[int]) -> int:
         if value == AgentState.FAULT:
             mask |= 1 << (q - 1)
     return mask
-
-
-# --- Bus load ----------------------------------------------------------------------------------
-
-# Classic CAN base frame (11-bit id), bit by bit:
-#   SOF 1, identifier 11, RTR 1, IDE 1, r0 1, DLC 4, data 8*n, CRC 15      (stuffed region)
-#   CRC delimiter 1, ACK slot 1, ACK delimiter 1, end of frame 7           (fixed form)
-#   interframe space (intermission) 3
-_STUFFED_OVERHEAD: Final = 1 + 11 + 1 + 1 + 1 + 4 + 15  # 34 bits besides the data
-_FIXED_TAIL: Final = 1 + 1 + 1 + 7 + 3  # 13 bits, never stuffed
-
-
-def frame_bits(data_bytes: int = DATA_LENGTH) -> tuple[int, int]:
-    """Bits a classic CAN frame with an 11-bit id occupies on the bus.
-
-    Counted: SOF, 11-bit identifier, RTR, IDE, r0, DLC, the data, the 15-bit CRC, CRC
-    delimiter, ACK slot and delimiter, 7-bit end of frame and the 3-bit interframe space:
-    ``47 + 8 n`` bits, 111 for 8 bytes. Stuff bits can occur only from SOF to the end of the
-    CRC sequence (``34 + 8 n`` bits); the worst case is ``floor((34 + 8 n - 1) / 4)`` of
-    them (Davis et al., Real-Time Systems 35, 2007), 24 for 8 bytes, so 135 bits.
-
-    Parameters
-    ----------
-    data_bytes
-        Data length, 0..8.
-
-    Returns
-    -------
-    tuple[int, int]
-        Bits without stuffing and bits in the worst case of stuffing.
-    """
-    if not 0 <= data_bytes <= DATA_LENGTH:
-        raise ConfigError(f"data_bytes: expected 0..8 for classic CAN, got {data_bytes!r}")
-    stuffed = _STUFFED_OVERHEAD + 8 * data_bytes
-    nominal = stuffed + _FIXED_TAIL
-    return nominal, nominal + (stuffed - 1) // 4
-
-
-@dataclass(frozen=True, slots=True)
-class BusLoad:
-    """Load of a classic CAN bus by periodic frames (11-bit ids, 8 data bytes).
-
-    Attributes
-    ----------
-    bitrate
-        Bits per second.
-    frames_per_second
-        Sum over the frames given.
-    bits_per_frame, bits_per_frame_worst
-        Bits per frame without stuff bits and with the worst case of them (111 and 135).
-    load, load_worst
-        Fraction of the bus time used: the range from no stuffing to worst-case stuffing.
-    max_frames_per_second, max_frames_per_second_worst
-        Physical ceiling at this bitrate: back-to-back frames without and with worst-case
-        stuffing.
-    """
-
-    bitrate: int
-    frames_per_second: float
-    bits_per_frame: int
-    bits_per_frame_worst: int
-    load: float
-    load_worst: float
-    max_frames_per_second: float
-    max_frames_per_second_worst: float
-
-
-def bus_load(
-    frames_per_second_by_id: Mapping[int, float], bitrate: int, data_bytes: int = DATA_LENGTH
-) -> BusLoad:
-    """Bus load of periodic classic CAN frames with 11-bit ids.
-
-    Only what is given is counted: frames sent spontaneously (``GW_Status_*`` on a state
-    change), retransmissions after errors and error frames come on top.
-
-    Parameters
-    ----------
-    frames_per_second_by_id
-        Rate of each frame id, frames per second (e.g. ``1 / cycle_time``).
-    bitrate
-        Nominal bit rate, bits per second.
-    data_bytes
-        Data length of every frame (8 on this bus).
-
-    Returns
-    -------
-    BusLoad
-        The load range and the physical ceiling; see :func:`frame_bits` for what is counted.
-
-    Raises
-    ------
-    ConfigError
-        For a non-positive bitrate or a negative or non-finite rate.
-    """
-    if isinstance(bitrate, bool) or not isinstance(bitrate, int) or bitrate <= 0:
-        raise ConfigError(f"bitrate: expected a positive integer (bit/s), got {bitrate!r}")
-    for frame_id, rate in frames_per_second_by_id.items():
-        if not (math.isfinite(rate) and rate >= 0):
-            raise ConfigError(
-                f"frames_per_second_by_id[0x{frame_id:03X}]: expected a rate >= 0, got {rate!r}"
-            )
-    nominal, worst = frame_bits(data_bytes)
-    fps = float(sum(frames_per_second_by_id.values()))
-    return BusLoad(
-        bitrate=bitrate,
-        frames_per_second=fps,
-        bits_per_frame=nominal,
-        bits_per_frame_worst=worst,
-        load=fps * nominal / bitrate,
-        load_worst=fps * worst / bitrate,
-        max_frames_per_second=bitrate / nominal,
-        max_frames_per_second_worst=bitrate / worst,
-    )

@@ -19,7 +19,9 @@ from typing import TYPE_CHECKING, Any
 import can
 import numpy as np
 
-from gateway.bus.codec import CommandFrame, FrameCodec, PositionFrame, bus_load
+from gateway.bus.codec import FrameCodec
+from gateway.bus.frames import CommandFrame, PositionFrame
+from gateway.bus.load import bus_load
 from gateway.cli.progress import ProgressLine
 from gateway.errors import ConfigError
 from gateway.fdi.monitor import GatewayMonitor, MonitorConfig

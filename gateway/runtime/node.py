@@ -26,13 +26,8 @@ from typing import Protocol
 import can
 import numpy as np
 
-from gateway.bus.codec import (
-    BadFrameError,
-    CommandFrame,
-    FrameCodec,
-    PositionFrame,
-    StatusFrame,
-)
+from gateway.bus.codec import FrameCodec
+from gateway.bus.frames import BadFrameError, CommandFrame, PositionFrame, StatusFrame
 from gateway.bus.health import FrameCounters
 from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError

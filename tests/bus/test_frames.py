@@ -21,19 +21,16 @@ import can
 import cantools
 import pytest
 
-from gateway.bus.codec import (
+from gateway.bus.codec import FrameCodec, default_dbc_path
+from gateway.bus.e2e import crc8_j1850, e2e_crc
+from gateway.bus.frames import (
     BadFrameError,
     CommandFrame,
-    FrameCodec,
     PositionFrame,
     ResidualFrame,
     StatusFrame,
-    bus_load,
-    crc8_j1850,
-    default_dbc_path,
-    e2e_crc,
-    frame_bits,
 )
+from gateway.bus.load import bus_load, frame_bits
 from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError, FrameError
 from gateway.store.config import load_system
