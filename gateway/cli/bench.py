@@ -10,7 +10,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from gateway.bus.codec import bus_load
+from gateway.bus.load import bus_load
 from gateway.cli._options import add_config_argument
 from gateway.cli._output import REPORTER, table
 from gateway.runtime.bench import gateway_cost

@@ -16,7 +16,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gateway.bus.codec import FrameCodec, bus_load
+from gateway.bus.codec import FrameCodec
+from gateway.bus.load import bus_load
 from gateway.cli._options import add_bus_arguments, add_config_argument, add_log_arguments, open_bus
 from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis
 from gateway.logs.buslog import BusLogWriter, open_log

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import can
 
-from gateway.bus.codec import CommandFrame, FrameCodec, PositionFrame
+from gateway.bus.codec import FrameCodec
+from gateway.bus.frames import CommandFrame, PositionFrame
 from gateway.fdi.monitor import GatewayMonitor
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
