@@ -21,6 +21,8 @@ to ``+1`` the system is first evaluated at ``-z`` (``A → -A``), which maps ``�
 The agents' matrices span 1e-5 .. 3e15, so every computation runs on the system scaled by a
 diagonal state similarity (``scipy.linalg.matrix_balance`` of ``[[A, |B|1], [1ᵀ|C|, 0]]``,
 powers of two, no permutation); the transfer function, hence the norm, does not change.
+Evaluating ``G`` (the input checks, that balancing, :func:`frequency_response`) lives in
+:mod:`gateway.synthesis.hinf_response`; this module searches and certifies the supremum.
 
 References
 ----------
@@ -38,16 +40,23 @@ from typing import Literal
 
 import numpy as np
 import scipy.linalg as sla
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
 from gateway.errors import ConfigError, SynthesisError
-from gateway.model.lti import balancing_scale
+from gateway.synthesis.hinf_response import (
+    ComplexArray,
+    FloatArray,
+    Plant,
+    balanced,
+    check_period,
+    checked_matrix,
+    checked_system,
+    frequency_response,
+    sigma_max,
+)
 
 __all__ = ["HinfNorm", "frequency_response", "hinf_norm", "spectral_abscissa", "spectral_radius"]
-
-FloatArray = NDArray[np.float64]
-ComplexArray = NDArray[np.complex128]
 
 _EPS = float(np.finfo(np.float64).eps)
 # An eigenvalue of H(gamma) is taken as imaginary when |Re λ| <= _IMAG_RTOL |λ| + _IMAG_ATOL ‖H‖.
@@ -65,7 +74,6 @@ _LINEAR_POINTS = 257
 _DECADES_BEYOND_POLES = 2.0
 _REFINED_MAXIMA = 6
 _MAX_ITERATIONS = 100
-_CHUNK = 256
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,27 +105,6 @@ class HinfNorm:
     upper: float
     peak_frequency: float
     stable: bool
-
-
-@dataclass(frozen=True, slots=True)
-class _Plant:
-    """A balanced realisation, evaluated on the imaginary axis (``s = jw``) or unit circle."""
-
-    A: FloatArray
-    B: FloatArray
-    C: FloatArray
-    D: FloatArray
-    discrete: bool
-
-    def sigma(self, w: FloatArray) -> FloatArray:
-        """Largest singular value of ``G`` at frequencies ``w`` (rad/s, or rad/sample)."""
-        if self.B.shape[1] == 0 or self.C.shape[0] == 0:
-            return np.zeros(w.shape)
-        g = _response(self.A, self.B, self.C, self.D, _points(w, discrete=self.discrete))
-        return np.asarray(np.linalg.norm(g, ord=2, axis=(1, 2)), dtype=np.float64)
-
-    def sigma_at(self, w: float) -> float:
-        return float(self.sigma(np.array([w]))[0])
 
 
 def hinf_norm(
@@ -157,16 +144,16 @@ def hinf_norm(
         If the Hamiltonian iteration does not certify a bound (not seen in practice: each of
         its steps raises the lower bound by at least a factor ``1 + rtol/2``).
     """
-    a, b, c, d = _system(A, B, C, D)
-    _check_period(dt)
+    a, b, c, d = checked_system(A, B, C, D)
+    check_period(dt)
     if not (isinstance(rtol, int | float) and math.isfinite(rtol) and 0.0 < rtol < 1.0):
         raise ConfigError(f"rtol: expected a number in (0, 1), got {rtol!r}")
     discrete = dt is not None
     to_rad_s = 1.0 / dt if dt is not None else 1.0
     if a.shape[0] == 0 or b.shape[1] == 0 or c.shape[0] == 0:
-        gain = _sigma_max(d)
+        gain = sigma_max(d)
         return HinfNorm(gain, gain, gain, 0.0, True)
-    plant = _balanced(a, b, c, d, discrete=discrete)
+    plant = balanced(a, b, c, d, discrete=discrete)
     poles = np.asarray(np.linalg.eigvals(plant.A), dtype=np.complex128)
     if not _is_stable(poles, discrete=discrete):
         worst = _least_stable_frequency(poles, discrete=discrete)
@@ -177,50 +164,6 @@ def hinf_norm(
         return HinfNorm(0.0, 0.0, 0.0, 0.0, True)
     upper, lower, peak = _certify(plant, poles, lower, peak, rtol)
     return HinfNorm(upper, lower, upper, peak * to_rad_s, True)
-
-
-def frequency_response(
-    A: ArrayLike,
-    B: ArrayLike,
-    C: ArrayLike,
-    D: ArrayLike,
-    omega: ArrayLike,
-    dt: float | None = None,
-) -> ComplexArray:
-    """``G(jω) = C (jωI - A)⁻¹ B + D``, or ``G(e^{jω dt})`` for discrete time.
-
-    Parameters
-    ----------
-    A, B, C, D:
-        State-space matrices, as for :func:`hinf_norm`.
-    omega:
-        Frequencies in rad/s (a scalar or 1-D array). For continuous time ``±inf`` gives ``D``.
-    dt:
-        ``None`` for continuous time, else the sample period in seconds.
-
-    Returns
-    -------
-    numpy.ndarray
-        Complex array of shape ``(len(omega), p, m)``.
-
-    Raises
-    ------
-    ConfigError
-        If the matrices do not form a system, or ``omega`` or ``dt`` is invalid.
-    numpy.linalg.LinAlgError
-        If a frequency is exactly a pole of the realisation.
-    """
-    a, b, c, d = _system(A, B, C, D)
-    _check_period(dt)
-    w = np.atleast_1d(np.asarray(omega, dtype=np.float64))
-    if w.ndim != 1 or np.any(np.isnan(w)) or (dt is not None and not np.all(np.isfinite(w))):
-        raise ConfigError(f"omega: expected a 1-D array of frequencies in rad/s, got {omega!r}")
-    discrete = dt is not None
-    angle = w * dt if dt is not None else w
-    if a.shape[0] == 0:
-        return np.broadcast_to(d.astype(np.complex128), (w.size, *d.shape)).copy()
-    plant = _balanced(a, b, c, d, discrete=discrete)
-    return _response(plant.A, plant.B, plant.C, plant.D, _points(angle, discrete=discrete))
 
 
 def spectral_radius(A: ArrayLike) -> float:
@@ -237,116 +180,14 @@ def spectral_abscissa(A: ArrayLike) -> float:
     return float(np.max(_eigenvalues(A).real, initial=-math.inf))
 
 
-# --- input checks -------------------------------------------------------------------------
-
-
-def _system(
-    A: ArrayLike,
-    B: ArrayLike,
-    C: ArrayLike,
-    D: ArrayLike,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    a = _matrix("A", A)
-    b = _matrix("B", B, vector="column")
-    c = _matrix("C", C, vector="row")
-    d = _matrix("D", D)
-    n = a.shape[0]
-    if a.shape != (n, n):
-        raise ConfigError(f"A: expected a square matrix, got {a.shape[0]}x{a.shape[1]}")
-    if b.shape[0] != n:
-        raise ConfigError(f"B: expected {n} rows (the states of A), got {b.shape[0]}")
-    if c.shape[1] != n:
-        raise ConfigError(f"C: expected {n} columns (the states of A), got {c.shape[1]}")
-    want = (c.shape[0], b.shape[1])
-    if d.shape != want:
-        raise ConfigError(
-            f"D: expected shape {want[0]}x{want[1]} (outputs of C x inputs of B),"
-            f" got {d.shape[0]}x{d.shape[1]}"
-        )
-    return a, b, c, d
-
-
-def _matrix(name: str, value: ArrayLike, vector: str = "") -> FloatArray:
-    try:
-        array = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{name}: expected a matrix of real numbers, got {value!r}") from exc
-    if array.ndim == 0:
-        array = array.reshape(1, 1)
-    elif array.ndim == 1:
-        array = array.reshape(-1, 1) if vector == "column" else array.reshape(1, -1)
-    if array.ndim != 2:
-        raise ConfigError(f"{name}: expected a 2-D matrix, got {array.ndim} dimensions")
-    if not np.all(np.isfinite(array)):
-        raise ConfigError(f"{name}: expected finite numbers, got {array.tolist()!r}")
-    return array
-
-
-def _check_period(dt: float | None) -> None:
-    if dt is not None and not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-        raise ConfigError(f"dt: expected None or a positive sample period in seconds, got {dt!r}")
-
-
 def _eigenvalues(A: ArrayLike) -> ComplexArray:
-    a = _matrix("A", A)
+    a = checked_matrix("A", A)
     if a.shape[0] != a.shape[1]:
         raise ConfigError(f"A: expected a square matrix, got {a.shape[0]}x{a.shape[1]}")
     if a.size == 0:
         return np.zeros(0, dtype=np.complex128)
     balanced = sla.matrix_balance(a, permute=False)[0]
     return np.asarray(np.linalg.eigvals(balanced), dtype=np.complex128)
-
-
-# --- scaling and evaluation ---------------------------------------------------------------
-
-
-def _balanced(
-    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, *, discrete: bool
-) -> _Plant:
-    """Scale the states by ``T = diag(s)`` (powers of two): ``(T⁻¹AT, T⁻¹B, CT, D)``.
-
-    ``s`` balances ``[[A, |B| 1], [1ᵀ |C|, 0]]`` and is divided by the factor of the extra
-    row/column, so the inputs and outputs count in the balance but are not scaled themselves.
-    """
-    s = balancing_scale(a, b, c)
-    return _Plant(
-        A=a * (1.0 / s)[:, None] * s[None, :],
-        B=b / s[:, None],
-        C=c * s[None, :],
-        D=d,
-        discrete=discrete,
-    )
-
-
-def _points(w: FloatArray, *, discrete: bool) -> ComplexArray:
-    if discrete:
-        return np.asarray(np.exp(1j * w), dtype=np.complex128)
-    points = np.full(w.shape, np.inf, dtype=np.complex128)  # s = j∞ evaluates to D
-    finite = np.isfinite(w)
-    points[finite] = 1j * w[finite]
-    return points
-
-
-def _response(
-    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, points: ComplexArray
-) -> ComplexArray:
-    """``C (λI - A)⁻¹ B + D`` at each point ``λ`` (an infinite point gives ``D``)."""
-    n = a.shape[0]
-    out = np.empty((points.size, *d.shape), dtype=np.complex128)
-    out[...] = d
-    finite = np.flatnonzero(np.isfinite(points))
-    for start in range(0, finite.size, _CHUNK):
-        index = finite[start : start + _CHUNK]
-        pencil = np.empty((index.size, n, n), dtype=np.complex128)
-        pencil[...] = -a
-        pencil.reshape(index.size, n * n)[:, :: n + 1] += points[index, None]
-        x = np.linalg.solve(pencil, np.broadcast_to(b, (index.size, *b.shape)))
-        out[index] += c @ x
-    return out
-
-
-def _sigma_max(m: FloatArray) -> float:
-    return float(np.linalg.norm(m, ord=2)) if m.size else 0.0
 
 
 # --- stability ------------------------------------------------------------------------------
@@ -405,13 +246,13 @@ def _grid(poles: ComplexArray, *, discrete: bool) -> FloatArray:
     return np.unique(grid)
 
 
-def _grid_peak(plant: _Plant, poles: ComplexArray) -> tuple[float, float]:
+def _grid_peak(plant: Plant, poles: ComplexArray) -> tuple[float, float]:
     """Largest singular value on the grid, refined around the best local maxima."""
     w = _grid(poles, discrete=plant.discrete)
     s = plant.sigma(w)
     best_w, best_s = float(w[int(np.argmax(s))]), float(np.max(s))
     if not plant.discrete:
-        at_infinity = _sigma_max(plant.D)
+        at_infinity = sigma_max(plant.D)
         if at_infinity > best_s:
             best_w, best_s = math.inf, at_infinity
     left = np.concatenate([[-np.inf], s[:-1]])
@@ -426,7 +267,7 @@ def _grid_peak(plant: _Plant, poles: ComplexArray) -> tuple[float, float]:
     return best_s, best_w
 
 
-def _maximise(plant: _Plant, lo: float, hi: float, w0: float, s0: float) -> tuple[float, float]:
+def _maximise(plant: Plant, lo: float, hi: float, w0: float, s0: float) -> tuple[float, float]:
     """Local maximum of ``sigma_max(G)`` on ``[lo, hi]``; ``(w0, s0)`` if none is better."""
     if not (hi > lo and math.isfinite(hi)):
         return w0, s0
@@ -460,7 +301,7 @@ class _Hamiltonian:
     kind: Literal["identity", "bilinear", "flipped"]
 
     @staticmethod
-    def of(plant: _Plant, poles: ComplexArray) -> _Hamiltonian:
+    def of(plant: Plant, poles: ComplexArray) -> _Hamiltonian:
         if not plant.discrete:
             return _Hamiltonian(plant.A, plant.B, plant.C, plant.D, "identity")
         flipped = bool(np.min(np.abs(poles + 1.0)) < np.min(np.abs(poles - 1.0)))
@@ -474,7 +315,7 @@ class _Hamiltonian:
             np.linalg.solve(shifted, np.hstack([a - np.eye(n), plant.B])), dtype=np.float64
         )
         c_m = np.asarray(np.linalg.solve(shifted.T, c.T).T, dtype=np.float64)
-        continuous = _balanced(
+        continuous = balanced(
             x[:, :n],
             math.sqrt(2.0) * x[:, n:],
             math.sqrt(2.0) * c_m,
@@ -500,7 +341,7 @@ class _Hamiltonian:
         root = math.sqrt(gamma)
         b, c, d = self.B / root, self.C / root, self.D / gamma
         m, p = d.shape[1], d.shape[0]
-        if _sigma_max(d) >= 1.0:
+        if sigma_max(d) >= 1.0:
             # gamma <= sigma_max(D_c): not an upper bound; the crossing is at nu = ∞.
             return np.array([self._to_plant(np.array([math.inf]))[0]])
         r = np.eye(m) - d.T @ d
@@ -528,7 +369,7 @@ class _Hamiltonian:
 
 
 def _certify(
-    plant: _Plant, poles: ComplexArray, lower: float, peak: float, rtol: float
+    plant: Plant, poles: ComplexArray, lower: float, peak: float, rtol: float
 ) -> tuple[float, float, float]:
     """Bruinsma-Steinbuch iteration from the grid's lower bound; ``(upper, lower, peak)``.
 
