@@ -11,6 +11,9 @@ case (``MonitorConfig(warmup_cycles=...)``), not the default 200.
 
 A verdict is written one letter per monitored agent, in the gateway's member order (its own
 agent first): ``O`` OK, ``F`` FAULT, ``C`` COMM_LOST, ``N`` NOT_READY, ``D`` DATA_INVALID.
+
+The module is over 500 lines because the tables and the frame driver they all run on belong
+together, and a driver used by this file alone has no better home.
 """
 
 from __future__ import annotations
