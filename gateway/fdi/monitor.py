@@ -54,7 +54,7 @@ class MonitorConfig:
 class CycleReport:
     """What the gateway decided for one cycle (``z``/``r`` are NaN where not available)."""
 
-    cycle: int  # unwrapped cycle number (0 at the first SYNC seen)
+    cycle: int  # unwrapped cycle number (counted on from the first SYNC's counter)
     counter: int  # the cycle counter as on the bus (wrapped)
     timestamp: float  # bus timestamp of the cycle's SYNC
     positions: FloatArray

@@ -16,6 +16,7 @@ FORBIDDEN_PREFIXES = (
     "gateway.sim",
     "gateway.campaign",
     "gateway.cli",
+    "gateway.workflows",
     "gateway.store",
     "gateway.runtime",
     "gateway.logs",

@@ -427,7 +427,7 @@ def test_non_numbers_are_refused(bad: object) -> None:
         _build("EHSA", {**EHSA_DATASHEET, "V_H": bad})
 
 
-def test_the_example_message_of_the_brief() -> None:
+def test_a_bad_parameter_names_the_field_the_expected_and_the_seen() -> None:
     with pytest.raises(ConfigError) as info:
         _build("EHSA", {**EHSA_DATASHEET, "V_H": -1.0})
     assert str(info.value) == "agents.2.ehsa.V_H: expected a positive number, got -1.0"
