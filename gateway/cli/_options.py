@@ -8,6 +8,7 @@ python-can's own configuration (``~/.canrc``, ``CAN_INTERFACE``/``CAN_CHANNEL``)
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
@@ -15,6 +16,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 import can
 
 from gateway.errors import ConfigError
+from gateway.fdi.monitor import MonitorConfig
 from gateway.logs.buslog import FORMATS, BusLogWriter, open_log
 from gateway.workflows import DEMO_SCENARIO
 
@@ -103,3 +105,38 @@ def close_log(log: BusLogWriter | None, name: str = "") -> None:
     log.close()
     rotated = f", rotated into {len(log.files)} files" if log.rotated else ""
     print(f"{name or 'bus log'}: {log.frames} frames in {log.path}{rotated}", file=sys.stderr)
+
+
+def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -> None:
+    """The gateway's deadlines and start-up warm-up (``docs/timing.md``)."""
+    same = " (as the gateway that ran live used)" if replay else ""
+    g = p.add_argument_group("deadlines and warm-up" + same)
+    g.add_argument(
+        "--deadline-cycles",
+        type=int,
+        default=2,
+        help="a position frame must arrive before the SYNC this many cycles later (default 2)",
+    )
+    g.add_argument(
+        "--deadline-ms",
+        type=float,
+        default=None,
+        help="... and within this many ms of its SYNC, on the frames' timestamps"
+        " (default: deadline-cycles frame periods)",
+    )
+    g.add_argument(
+        "--warmup-cycles",
+        type=int,
+        default=200,
+        help="NOT_READY for at least this many cycles after the gateway starts (default 200);"
+        " after a gap, and when it joins a running loop, the recovery bound decides",
+    )
+
+
+def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConfig:
+    """The :class:`MonitorConfig` of the options of :func:`add_monitor_arguments`."""
+    ms = args.deadline_ms
+    if ms is not None and not (math.isfinite(ms) and ms > 0):
+        raise ConfigError(f"--deadline-ms: expected a number of ms > 0, got {ms}")
+    seconds = ms / 1e3 if ms is not None else args.deadline_cycles * frame_period
+    return MonitorConfig(args.deadline_cycles, args.warmup_cycles, seconds)

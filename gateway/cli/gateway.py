@@ -16,11 +16,12 @@ from gateway.cli._options import (
     add_bus_arguments,
     add_config_argument,
     add_log_arguments,
+    add_monitor_arguments,
     close_log,
+    monitor_config,
     open_log_and_bus,
 )
 from gateway.errors import ConfigError
-from gateway.fdi.monitor import MonitorConfig
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import GatewayNode, Shutdown, run_node
 from gateway.runtime.rig import make_gateway_node
@@ -42,7 +43,7 @@ def _make_gateway(args: argparse.Namespace, system: SystemConfig, codec: FrameCo
         designs,
         thresholds,
         codec,
-        monitor=MonitorConfig(args.deadline_cycles, args.warmup_cycles),
+        monitor=monitor_config(args, system.frame_period),
         record_dir=Path(args.record) if args.record else None,
         recording_id=args.recording_id,
         connect=args.connect,
@@ -115,18 +116,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         default="hil-fdi",
         help="shared by all processes of one run, so the viewer shows them together",
     )
-    p.add_argument(
-        "--deadline-cycles",
-        type=int,
-        default=2,
-        help="a position frame must arrive before the SYNC this many cycles later",
-    )
-    p.add_argument(
-        "--warmup-cycles",
-        type=int,
-        default=200,
-        help="cycles of NOT_READY after start and after a source comes back",
-    )
+    add_monitor_arguments(p)
     p.add_argument(
         "--idle-timeout",
         type=float,

@@ -7,10 +7,15 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gateway.cli._options import add_bus_arguments, add_config_argument, open_bus
+from gateway.cli._options import (
+    add_bus_arguments,
+    add_config_argument,
+    add_monitor_arguments,
+    monitor_config,
+    open_bus,
+)
 from gateway.cli._output import bus_diagnosis, table
 from gateway.errors import ConfigError
-from gateway.fdi.monitor import MonitorConfig
 from gateway.logs.buslog import audit_for, open_log, read_log
 from gateway.logs.replay import Pacer, gateway_inputs, play_to_bus, replay
 from gateway.runtime.node import Shutdown
@@ -63,7 +68,7 @@ def _do_replay(args: argparse.Namespace) -> int:
     if out.resolve() == source.resolve():
         raise ConfigError(f"--out: expected a file other than the log replayed, got {out}")
     recording_id = args.recording_id or f"hil-fdi-replay-{source.stem}"
-    monitor = MonitorConfig(args.deadline_cycles, args.warmup_cycles)
+    monitor = monitor_config(args, system.frame_period)
     log = open_log(out)
     gateways = {}
     try:
@@ -179,10 +184,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         default=None,
         help="scenario the log was recorded with: adds the detection table (fault onsets)",
     )
-    p.add_argument("--deadline-cycles", type=int, default=2, help="as for the gateway (default 2)")
-    p.add_argument(
-        "--warmup-cycles", type=int, default=200, help="as for the gateway (default 200)"
-    )
+    add_monitor_arguments(p, replay=True)
     p.add_argument(
         "--realtime", action="store_true", help="keep the recorded spacing of the frames"
     )

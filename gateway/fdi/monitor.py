@@ -6,13 +6,16 @@ agent, one of ``OK``, ``FAULT``, ``COMM_LOST``, ``NOT_READY`` or ``DATA_INVALID`
 imports ``can``, ``cantools`` or ``rerun``: the same object runs live, in replay and in tests.
 
 Timing is by the loop's SYNC (the FCC command): the position frame of cycle ``k`` must arrive
-before the command of cycle ``k + deadline_cycles``. A cycle is processed as soon as all its
-frames are in, or when its deadline passes with some missing. A missing frame is not data:
-the blocks that needed it coast on the model (:class:`gateway.fdi.filter.ResidualFilter`) and
-their agents are ``COMM_LOST`` (``DATA_INVALID`` for a bad frame), never ``FAULT``. When a
-source is back, its blocks re-synchronise: ``NOT_READY`` for ``warmup_cycles``, then evaluated.
-A source is needed by a block when it is the block's agent, the gateway's own agent (every
-``z_ij = y_i - y_j`` needs ``y_i``) or the command (which is the cycle itself).
+before the command of cycle ``k + deadline_cycles`` and, when ``deadline_seconds`` is set,
+within that long of the SYNC's timestamp (judged on the timestamps of the frames that come,
+so replay decides as live did). A cycle is processed as soon as all its frames are in, or when
+its deadline passes with some missing. A missing frame is not data: the blocks that needed it
+coast on the model (:class:`gateway.fdi.filter.ResidualFilter`) and their agents are
+``COMM_LOST`` (``DATA_INVALID`` for a bad frame), never ``FAULT``. When a source is back, its
+blocks are ``NOT_READY`` for as many cycles as the bound of their coasted error needs
+(:mod:`gateway.fdi.recovery`): none after one lost cycle, a few hundred after a long gap or a
+join mid-run. A source is needed by a block when it is the block's agent, the gateway's own
+agent (every ``z_ij = y_i - y_j`` needs ``y_i``) or the command (which is the cycle itself).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from gateway.bus.protocol import AgentState, Counters
 from gateway.errors import ConfigError
 from gateway.fdi.decision import AlarmLatch, Persistence
 from gateway.fdi.filter import ResidualFilter
+from gateway.fdi.recovery import Recovery
 from gateway.fdi.thresholds import GatewayThresholds, design_fingerprint
 from gateway.model.agents import FloatArray
 from gateway.synthesis.design import FilterDesign
@@ -34,12 +38,21 @@ COMMAND = 0  # source id of the FCC command frames (agents are 1..N)
 
 @dataclass(frozen=True, slots=True)
 class MonitorConfig:
-    """Deadlines and re-synchronisation of one gateway."""
+    """Deadlines and re-synchronisation of one gateway.
+
+    ``warmup_cycles`` is the least time ``NOT_READY`` after the gateway starts (the recovery
+    bound may ask for more when it starts mid-run); after a gap the bound alone decides.
+    ``deadline_seconds`` (None: by cycles only) closes a cycle that long after its SYNC.
+    """
 
     deadline_cycles: int = 2
     warmup_cycles: int = 200
+    deadline_seconds: float | None = None
 
     def __post_init__(self) -> None:
+        d = self.deadline_seconds
+        if d is not None and not (isinstance(d, (int, float)) and 0 < d < float("inf")):
+            raise ConfigError(f"deadline_seconds: expected a number > 0 or None, got {d!r}")
         if not (isinstance(self.deadline_cycles, int) and self.deadline_cycles >= 1):
             raise ConfigError(
                 f"deadline_cycles: expected an integer >= 1, got {self.deadline_cycles!r}"
@@ -127,7 +140,8 @@ class GatewayMonitor:
         self._pending: dict[int, _Pending] = {}
         self._next = 0  # next cycle to process
         self._sync: int | None = None  # latest SYNC cycle (unwrapped)
-        self._warmup = np.full(m, self.config.warmup_cycles, dtype=np.int64)
+        self._latest = -np.inf  # the latest timestamp of a frame (the seconds deadline's clock)
+        self.recovery = Recovery(design, thresholds, self.config.warmup_cycles)
         self._was_available = np.zeros(m, dtype=bool)
         self._states: tuple[AgentState, ...] = tuple(AgentState.NOT_READY for _ in self.members)
         self.processed = 0
@@ -152,6 +166,7 @@ class GatewayMonitor:
             self.health[COMMAND].late += 1  # a repeated or old SYNC: not a new cycle
             return []
         self.health[COMMAND].received += 1
+        self._latest = max(self._latest, timestamp)
         self._sync = max(self._sync, cycle)
         pending = self._pending.setdefault(cycle, _Pending(timestamp))
         pending.timestamp = timestamp
@@ -172,6 +187,7 @@ class GatewayMonitor:
             self.health[agent].late += 1  # its cycle is closed: not data any more
             return []
         self.health[agent].received += 1
+        self._latest = max(self._latest, timestamp)
         pending = self._pending.setdefault(cycle, _Pending(timestamp))
         if agent in pending.positions or not self._alive_ok(agent, cycle, alive):
             pending.positions.pop(agent, None)
@@ -199,16 +215,20 @@ class GatewayMonitor:
         return self._drain()
 
     def _alive_ok(self, source: int, cycle: int, alive: int) -> bool:
-        """E2E alive check: the counter advances by exactly the cycles since the last frame.
+        """E2E alive check: the counter advances by at least 1 and at most the cycles since the
+        source's last frame (a sender advances it per frame it sends, so a cycle it did not
+        answer, or a frame lost on the way, leaves a smaller step).
 
-        A repeated counter, a skip that lost cycles do not explain, or a restarted sender is
-        a counter jump.
+        A repeated counter, a step that the cycles do not explain, or a restarted sender is a
+        counter jump. After as many cycles as the counter has values, any step is possible.
         """
         h = self.health[source]
         ok = True
         if h.last_alive is not None and h.last_cycle is not None:
-            expected = self.counters.alive.advance(h.last_alive, cycle - h.last_cycle)
-            ok = cycle > h.last_cycle and alive == expected
+            cycles = cycle - h.last_cycle
+            alive_counter = self.counters.alive
+            step = alive_counter.wrap(alive - h.last_alive)
+            ok = cycles > 0 and (cycles >= alive_counter.modulo or 1 <= step <= cycles)
             if not ok:
                 h.counter_jumps += 1
         h.last_alive, h.last_cycle = alive, cycle
@@ -227,6 +247,9 @@ class GatewayMonitor:
         while self._next <= self._sync:
             p = self._pending.get(self._next)
             overdue = self._sync >= self._next + self.config.deadline_cycles
+            seconds = self.config.deadline_seconds
+            if not overdue and seconds is not None and p is not None and p.command is not None:
+                overdue = self._latest > p.timestamp + seconds
             if p is None:
                 if not overdue:
                     break
@@ -271,12 +294,16 @@ class GatewayMonitor:
             reason.append(
                 AgentState.DATA_INVALID if AgentState.DATA_INVALID in lost else AgentState.COMM_LOST
             )
+        if self.processed == 0 and command_ok and np.all(positions == 0.0):
+            self.recovery.start_at_rest()
+        x = self.filter.x[0].copy()
         if command_ok:
             assert p.command is not None
             u = np.array([[p.command[j] for j in self.members]])
             r = self.filter.step(np.nan_to_num(z)[None, :], u, available)[0]
         else:
             r = np.full(m, np.nan)  # no SYNC: the actuators did not step either
+        x_next = self.filter.x[0]
         states: list[AgentState] = []
         exceed = np.zeros(m, dtype=bool)
         for q, j in enumerate(self.members):
@@ -284,21 +311,29 @@ class GatewayMonitor:
                 if self._was_available[q]:
                     events.append(f"agent {j}: {reason[q].name} (cycle {cycle})")
                 self._was_available[q] = False
-                self._warmup[q] = self.config.warmup_cycles
+                self.recovery.lost(q, x_next, stepped=command_ok)
                 self.latch.reset(q)
                 states.append(reason[q])
                 continue
-            if not self._was_available[q] and self.processed > 0:
-                events.append(f"agent {j}: frames back, re-synchronising (cycle {cycle})")
+            if not self._was_available[q]:
+                gap, wait = self.recovery.resume(q)
+                if gap and wait >= 0:
+                    events.append(
+                        f"agent {j}: frames back after {gap} cycles, NOT_READY for {wait}"
+                        f" (recovery bound) (cycle {cycle})"
+                    )
+                elif gap:
+                    events.append(f"agent {j}: frames back, re-synchronising (cycle {cycle})")
             self._was_available[q] = True
-            if self._warmup[q] > 0:
-                self._warmup[q] -= 1
+            if not self.recovery.ready(q):
                 states.append(AgentState.NOT_READY)
                 continue
             exceed[q] = bool(r[q] > self.upper[q] or r[q] < self.lower[q])
             states.append(AgentState.OK)
         evaluated = np.array([s is AgentState.OK for s in states])
         alarm = self.latch.step(exceed & evaluated)
+        if command_ok:
+            self.recovery.observe(x, x_next, u[0], evaluated & ~exceed & ~alarm)
         states = [
             AgentState.FAULT if (evaluated[q] and alarm[q]) else s for q, s in enumerate(states)
         ]

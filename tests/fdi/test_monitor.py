@@ -6,8 +6,11 @@ sequence of verdicts. The commands and positions are a fault-free trajectory of 
 preset simulated offline (:func:`gateway.sim.simulate.simulate`), so every residual stays inside
 its threshold unless a case spoils a frame.
 
-This documents today's behaviour. The warm-up after a source comes back is a parameter of every
-case (``MonitorConfig(warmup_cycles=...)``), not the default 200.
+The start-up warm-up is a parameter of every case (``MonitorConfig(warmup_cycles=...)``), not
+the default 200. After a gap the recovery bound (:mod:`gateway.fdi.recovery`) decides how long
+a component stays NOT_READY: no cycle after the one-cycle gaps of a lost or bad position frame,
+some after a cycle without a command (the filter may be one step behind the plants), read off
+the monitor's event "frames back after g cycles, NOT_READY for w" where a case depends on it.
 
 A verdict is written one letter per monitored agent, in the gateway's member order (its own
 agent first): ``O`` OK, ``F`` FAULT, ``C`` COMM_LOST, ``N`` NOT_READY, ``D`` DATA_INVALID.
@@ -19,6 +22,7 @@ together, and a driver used by this file alone has no better home.
 from __future__ import annotations
 
 import itertools
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
@@ -124,12 +128,23 @@ def verdicts(*runs: tuple[int, str]) -> list[str]:
     return [verdict for count, verdict in runs for _ in range(count)]
 
 
-def recovered(warmup: int, spoilt: Sequence[tuple[int, str]], back: str) -> list[str]:
-    """Warm-up, OK up to SPOILT, the ``spoilt`` runs, ``back`` for a warm-up, then OK."""
-    done = SPOILT + sum(count for count, _ in spoilt) + warmup
+def recovered(
+    warmup: int, spoilt: Sequence[tuple[int, str]], back: str, resume: int = 0
+) -> list[str]:
+    """Warm-up, OK up to SPOILT, the ``spoilt`` runs, ``back`` for ``resume`` cycles, then OK.
+
+    ``resume`` is what the recovery bound asks after the gap (:mod:`gateway.fdi.recovery`):
+    nothing after the few cycles these cases lose, whatever the start-up warm-up.
+    """
+    done = SPOILT + sum(count for count, _ in spoilt) + resume
+    ok = "O" * len(back)
     return verdicts(
-        (warmup, "NNN"), (SPOILT - warmup, "OOO"), *spoilt, (warmup, back), (CYCLES - done, "OOO")
-    )
+        (warmup, "N" * len(back)),
+        (SPOILT - warmup, ok),
+        *spoilt,
+        (resume, back),
+        (CYCLES - done, ok),
+    )[:CYCLES]
 
 
 @dataclass
@@ -146,6 +161,23 @@ class Drive:
     @property
     def verdicts(self) -> list[str]:
         return ["".join(LETTER[s] for s in r.states) for r in self.reports]
+
+    def column(self, agent: int) -> str:
+        """The verdicts about ``agent``, one letter per cycle."""
+        q = AGENTS.index(agent)
+        return "".join(v[q] for v in self.verdicts)
+
+    def waits(self) -> dict[int, int]:
+        """Per agent, the NOT_READY cycles the recovery bound gave it after its (last) gap."""
+        found = {}
+        for r in self.reports:
+            for e in r.events:
+                m = re.fullmatch(
+                    r"agent (\d+): frames back after \d+ cycles, NOT_READY for (\d+).*", e
+                )
+                if m:
+                    found[int(m[1])] = int(m[2])
+        return found
 
     def closed_by(self, cycle: int) -> Frame:
         """The frame whose call returned the report of ``cycle`` (counted from the first)."""
@@ -358,13 +390,17 @@ def test_bad_command_frame_is_data_invalid_for_every_agent(
 ) -> None:
     for case, script, spoilt, closing, missing in BAD_COMMANDS:
         run = drive(make_monitor(), trajectory, script)
-        assert run.verdicts == verdicts(
-            (warmup, "NNN"),
-            (SPOILT - 1 - warmup, "OOO"),
-            *spoilt,
-            (warmup, "NNN"),
-            (CYCLES - SPOILT - 1 - warmup, "OOO"),
-        ), case
+        waits = run.waits()
+        assert sorted(waits) == list(AGENTS), case
+        for q, agent in enumerate(AGENTS):
+            expected = verdicts(
+                (warmup, "N"),
+                (SPOILT - 1 - warmup, "O"),
+                *[(count, v[q]) for count, v in spoilt],
+                (waits[agent], "N"),
+                (CYCLES - SPOILT - 1 - waits[agent], "O"),
+            )[:CYCLES]
+            assert run.column(agent) == "".join(expected), (case, agent)
         assert run.closed_by(SPOILT) == closing, case
         assert np.isnan(run.reports[SPOILT].residual).all(), case  # the filter did not step
         health = run.monitor.health[COMMAND]
@@ -385,7 +421,13 @@ def test_missing_command_is_comm_lost_for_every_agent(
 ) -> None:
     for case, script, closing in MISSING_COMMAND:
         run = drive(make_monitor(), trajectory, script)
-        assert run.verdicts == recovered(warmup, [(1, "CCC")], "NNN"), case
+        waits = run.waits()
+        for agent in AGENTS:
+            expected = recovered(warmup, [(1, "C")], "N", waits[agent])
+            assert run.column(agent) == "".join(expected), (case, agent)
+        # The slow EHA block (agent 3) needs longer than the others to absorb a filter that may
+        # be one step behind its plant.
+        assert waits[3] > max(waits[1], waits[2]), case
         assert run.closed_by(SPOILT) == closing, case
         assert np.isnan(run.reports[SPOILT].residual).all(), case  # the filter did not step
         assert run.monitor.health[COMMAND].missing == 1, case
@@ -461,7 +503,8 @@ ALIVE = [
         1,
     ),
     # An ECU silent for 3 cycles whose counter stopped meanwhile (as sim_ecus' EcuNode does):
-    # COMM_LOST while silent, then a counter jump on its first frame back.
+    # COMM_LOST while silent; its first frame back advanced the counter by 1 in 4 cycles, which
+    # a sender that did not answer does: no jump.
     (
         "silent-ecu-counter-stopped",
         {
@@ -471,9 +514,9 @@ ALIVE = [
                 for k in range(SPOILT + 3, CYCLES)
             },
         },
-        [(3, "OOC"), (1, "OOD")],
+        [(3, "OOC")],
         "OON",
-        1,
+        0,
     ),
     # Agent 3's frame of cycle SPOILT comes after its frame of SPOILT + 1, within the deadline
     # and with the right counter: older than the last one seen, so a counter jump.
@@ -513,7 +556,13 @@ def test_alive_counter_jump_is_data_invalid(
 ) -> None:
     for case, changes, spoilt, back, jumps in ALIVE:
         run = drive(make_monitor(), trajectory, edit(nominal(), changes))
-        assert run.verdicts == recovered(warmup, spoilt, back), case
+        waits = run.waits()
+        for q, agent in enumerate(AGENTS):
+            runs = [(count, v[q]) for count, v in spoilt]
+            expected = recovered(warmup, runs, back[q], waits.get(agent, 0))
+            assert run.column(agent) == "".join(expected), (case, agent)
+        if case != "command-jumps":  # a lost or bad position frame costs its cycles only
+            assert set(waits.values()) <= {0}, case
         assert sum(h.counter_jumps for h in run.monitor.health.values()) == jumps, case
 
 
@@ -535,7 +584,9 @@ def test_large_position_offset_is_fault_after_persistence_for_that_agent_only(
     trajectory: Trajectory,
     warmup: int,
 ) -> None:
-    for agent, sign, onset in itertools.product(AGENTS, (1.0, -1.0), (SPOILT, 0)):
+    # Onset 1, not 0: a first cycle whose positions are not all 0 is not plants at rest, so the
+    # gateway takes it for a join mid-run (tests/fdi/test_recovery.py).
+    for agent, sign, onset in itertools.product(AGENTS, (1.0, -1.0), (SPOILT, 1)):
         case = f"agent {agent}, sign {sign}, onset {onset}"
         offset = sign * _offset(designs, thresholds, agent)
         changes: dict[Frame, list[Frame]] = {
@@ -560,22 +611,23 @@ def test_fault_is_forgotten_while_frames_are_lost(
     trajectory: Trajectory,
     warmup: int,
 ) -> None:
-    # Agent 3's position is offset from cycle 0 on, and its frame of cycle SPOILT is lost.
+    # Agent 3's position is offset from cycle 1 on, and its frame of cycle SPOILT is lost.
     offset = _offset(designs, thresholds, 3)
     changes: dict[Frame, list[Frame]] = {
-        Position(3, k): [Position(3, k, offset=offset)] for k in range(CYCLES)
+        Position(3, k): [Position(3, k, offset=offset)] for k in range(1, CYCLES)
     }
     changes[Position(3, SPOILT)] = []
     run = drive(make_monitor(), trajectory, edit(nominal(), changes))
     k = thresholds.persistence.k
-    raised = warmup + k - 1
-    again = SPOILT + 1 + warmup + k - 1  # the persistence counts afresh after the warm-up
+    raised = max(1, warmup) + k - 1
+    wait = run.waits()[3]  # the fault's corrections are not counted as healthy ones: short
+    again = SPOILT + 1 + wait + k - 1  # the persistence counts afresh after the wait
     assert run.verdicts == verdicts(
         (warmup, "NNN"),
         (raised - warmup, "OOO"),
         (SPOILT - raised, "OOF"),
         (1, "OOC"),
-        (warmup, "OON"),
+        (wait, "OON"),
         (k - 1, "OOO"),
         (CYCLES - again, "OOF"),
     )
@@ -584,6 +636,7 @@ def test_fault_is_forgotten_while_frames_are_lost(
         f"agent 3: OK -> FAULT (cycle {raised})",
         f"agent 3: COMM_LOST (cycle {SPOILT})",
         f"agent 3: FAULT -> COMM_LOST (cycle {SPOILT})",
-        f"agent 3: frames back, re-synchronising (cycle {SPOILT + 1})",
+        f"agent 3: frames back after 1 cycles, NOT_READY for {wait} (recovery bound)"
+        f" (cycle {SPOILT + 1})",
         f"agent 3: OK -> FAULT (cycle {again})",
     ]

@@ -1,0 +1,208 @@
+"""When a filter block may be evaluated again: the bound of its error after a gap or a join.
+
+While a block's measurements are missing it coasts (:class:`gateway.fdi.filter.ResidualFilter`):
+its observer predicts from the commands alone. When they are back, its state ``x`` differs
+from the state ``x*`` it would have had with every frame by an error ``e = x - x*``. With the
+data back, the error obeys the filter's own dynamics, ``e[k+1] = A e[k]``, and shows in the
+residual as ``C A^k e`` (the inputs ``z`` and ``u`` are the same for both, so they cancel).
+The block may be evaluated as soon as that transient cannot push a healthy residual over a
+threshold, i.e. when it fits in the *headroom* the calibration left between the largest
+fault-free residual it saw and the threshold (``upper - observed_sup``, ``observed_inf -
+lower``; the margin of equation (41), at least 10 % of the half band).
+
+The bound, per block ``q`` with states ``s``, elementwise absolute values ``|.|``:
+
+* **transient**: ``|C_q A_q^k e| <= D_q[k] · |e|`` with ``D_q[k] = max_{k' >= k} |C_q A_q^k'|``
+  (tail maximum, so that once below the headroom it stays below);
+* **one coasted cycle** adds at most the correction the data would have made:
+  ``|e| <- |A_coast| |e| + nu_max`` with ``nu = x[k+1] - (A_coast x[k] + B_u u[k])``, the
+  observer's correction on a cycle with data, whose largest absolute value per state is
+  measured online on the cycles the block was evaluated within its thresholds;
+* **a cycle without a command** is not stepped at all (the ECUs did not step either when the
+  FCC skipped it); if they did, the filter is one step behind, which is at most the largest
+  per-cycle state change ``dx_max`` seen: ``|e| <- |e| + dx_max``;
+* **never worse than not knowing**: ``|e| <= |x| + x_max``, with ``x_max`` the largest
+  ``|x|`` seen (the true state is of that size).
+
+After a gap the block is ``NOT_READY`` for the first ``k`` with ``D_q[k] · |e| <= headroom``:
+0 cycles for a one-cycle gap of the paper design (a late or bad frame costs its cycle), about
+300 after 200 cycles, about 500 at most (the EHA block, pole 0.987). A gateway that starts or
+joins mid-run does not know the plant's state: its error is ``x*`` itself, bounded by twice the
+largest ``|x|`` seen so far (the filter converges onto ``x*``), and it waits at least
+``warmup_cycles`` (the configured floor) and until that bound fits the headroom. A gateway
+whose first cycle has every position exactly at 0 started with the loop: plants and filter at
+rest, no join error, the floor only. (Actuators parked exactly at 0 but still moving would
+be taken for plants at rest: their error is then their velocity states.) The same
+numbers are in ``docs/timing.md``; ``tests/fdi/test_recovery.py`` checks that the bound holds
+on simulated gaps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.fdi.thresholds import GatewayThresholds
+from gateway.model.agents import FloatArray
+from gateway.synthesis.design import FilterDesign
+
+HORIZON = 20_000  # cycles: a block not within its headroom by then is evaluated anyway
+MIN_HEADROOM = 0.1  # of the half band, when the calibration left (almost) no margin
+JOIN_FACTOR = 2.0  # the unknown state at a join: at most this times the largest |x| seen
+
+
+@dataclass(frozen=True, slots=True)
+class BlockBound:
+    """What the bound needs of one filter block (states ``states``, residual ``output``)."""
+
+    output: int
+    states: slice
+    a: FloatArray  # A_q: the block's dynamics with its data
+    decay: FloatArray  # (horizon, n): tail maximum of |C_q A_q^k|
+    coast: FloatArray  # |A_coast| of the block
+    headroom: float
+
+    def cycles_to_fit(self, error: FloatArray, since: int = 0) -> int:
+        """Cycles after ``since`` until the transient of ``error`` fits the headroom."""
+        horizon = self.decay.shape[0]
+        if since >= horizon:
+            return 0
+        transient = self.decay[since:] @ error
+        fits = np.flatnonzero(transient <= self.headroom)
+        return int(fits[0]) if fits.size else horizon - since
+
+    def decayed(self, error: FloatArray, cycles: int) -> FloatArray:
+        """Bound of an error ``error`` after ``cycles`` cycles with data: ``|A_q^k| |e|``."""
+        if cycles >= self.decay.shape[0]:
+            return np.zeros_like(error)  # below 1e-12 of its peak: gone
+        return np.asarray(np.abs(np.linalg.matrix_power(self.a, cycles)) @ error)
+
+
+def block_bounds(design: FilterDesign, thresholds: GatewayThresholds) -> tuple[BlockBound, ...]:
+    """The bound's constants for every block of ``design`` (computed once per gateway)."""
+    half = (thresholds.upper - thresholds.lower) / 2
+    margin = np.minimum(
+        thresholds.upper - thresholds.observed_sup, thresholds.observed_inf - thresholds.lower
+    )
+    bounds = []
+    for block in design.blocks:
+        s = slice(block.start, block.stop)
+        q = block.output
+        a = design.A[s, s]
+        c = design.C[q, s]
+        rows = np.empty((HORIZON, block.stop - block.start))
+        power = c.copy()
+        peak = float(np.max(np.abs(c))) or 1.0
+        k = 0
+        while k < HORIZON:
+            rows[k] = np.abs(power)
+            power = power @ a
+            k += 1
+            if np.max(np.abs(power)) < 1e-12 * peak:
+                break
+        rows = rows[:k]
+        decay = np.maximum.accumulate(rows[::-1], axis=0)[::-1]
+        bounds.append(
+            BlockBound(
+                output=q,
+                states=s,
+                a=a,
+                decay=np.ascontiguousarray(decay),
+                coast=np.abs(design.A_coast[s, s]),
+                headroom=float(max(margin[q], MIN_HEADROOM * half[q])),
+            )
+        )
+    return tuple(sorted(bounds, key=lambda b: b.output))
+
+
+class Recovery:
+    """Per component: the error bound while it coasts, and when it may be evaluated again.
+
+    The monitor calls :meth:`observe` after every stepped cycle, :meth:`lost` for each cycle a
+    component is unavailable, :meth:`resume` on its first cycle back and :meth:`ready` on every
+    available cycle. ``error[q]`` is the bound of the block's error ``age[q]`` available cycles
+    ago (at its join, or when it came back after a gap); a new gap starts from that error
+    decayed over those cycles.
+    """
+
+    def __init__(self, design: FilterDesign, thresholds: GatewayThresholds, floor: int) -> None:
+        self.blocks = block_bounds(design, thresholds)
+        self.floor = floor
+        self._a_coast_t = np.ascontiguousarray(design.A_coast.T)
+        self._b_u_t = np.ascontiguousarray(design.B_u.T)
+        n = design.n_states
+        self.x_max = np.zeros(n)
+        self.nu_max = np.zeros(n)
+        self.dx_max = np.zeros(n)
+        m = len(self.blocks)
+        self.error = [np.zeros(b.states.stop - b.states.start) for b in self.blocks]
+        self.joining = np.ones(m, dtype=bool)  # no state known yet: the join bound applies
+        self.at_rest = np.zeros(m, dtype=bool)  # joined at the loop's start: no join error
+        self.age = np.zeros(m, dtype=np.int64)  # available cycles since the join or the gap
+        self.wait = np.zeros(m, dtype=np.int64)  # after a gap: cycles NOT_READY (the bound)
+        self.gap = np.zeros(m, dtype=np.int64)  # consecutive unavailable cycles
+
+    def observe(
+        self, x: FloatArray, x_next: FloatArray, u: FloatArray, healthy: np.ndarray
+    ) -> None:
+        """A stepped cycle: ``x`` before, ``x_next`` after, ``healthy[q]`` evaluated OK."""
+        np.maximum(self.x_max, np.abs(x_next), out=self.x_max)
+        if not healthy.any():
+            return
+        nu = np.abs(x_next - (x @ self._a_coast_t + u @ self._b_u_t))
+        dx = np.abs(x_next - x)
+        for q in np.flatnonzero(healthy):
+            s = self.blocks[q].states
+            np.maximum(self.nu_max[s], nu[s], out=self.nu_max[s])
+            np.maximum(self.dx_max[s], dx[s], out=self.dx_max[s])
+
+    def start_at_rest(self) -> None:
+        """Every position of the gateway's first cycle is exactly 0, as before the plants' first
+        step: they start at rest, as the filter does, so the join has no error (the floor only)."""
+        self.at_rest[self.joining] = True
+
+    def lost(self, q: int, x: FloatArray, stepped: bool) -> None:
+        """Component ``q`` was unavailable this cycle (``x``: the filter state after it)."""
+        b = self.blocks[q]
+        if self.gap[q] == 0 and not self.joining[q]:
+            self.error[q] = b.decayed(self.error[q], int(self.age[q]))
+        self.gap[q] += 1
+        if self.joining[q]:
+            self.age[q] = 0  # the join starts again once the frames are back, not at rest
+            self.at_rest[q] = False
+            return
+        s = b.states
+        if stepped:
+            e = b.coast @ self.error[q] + self.nu_max[s]
+        else:
+            e = self.error[q] + self.dx_max[s]
+        self.error[q] = np.minimum(e, np.abs(x[s]) + self.x_max[s])
+
+    def resume(self, q: int) -> tuple[int, int]:
+        """Component ``q`` is back: (gap length, cycles it stays NOT_READY; -1 for a join)."""
+        gap = int(self.gap[q])
+        self.gap[q] = 0
+        self.age[q] = 0
+        if self.joining[q]:
+            return gap, -1
+        self.wait[q] = self.blocks[q].cycles_to_fit(self.error[q])
+        return gap, int(self.wait[q])
+
+    def ready(self, q: int) -> bool:
+        """One more available cycle of ``q``: may it be evaluated in this one?"""
+        age = int(self.age[q])
+        self.age[q] += 1
+        b = self.blocks[q]
+        if self.joining[q]:
+            if age < self.floor:
+                return False
+            error = JOIN_FACTOR * self.x_max[b.states]
+            if self.at_rest[q]:
+                error = np.zeros_like(error)
+            elif b.cycles_to_fit(error, since=age) > 0:
+                return False
+            self.joining[q] = False
+            self.error[q] = error  # the join's error, ``age`` cycles ago
+            return True
+        return bool(age >= self.wait[q])

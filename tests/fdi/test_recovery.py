@@ -1,0 +1,199 @@
+"""After a gap or a join: the recovery bound holds, and a healthy agent is never FAULT.
+
+The frames are a fault-free run of the paper scenario at the 1 ms preset, simulated offline and
+fed to the gateways' monitors as decoded values (no CAN): frames of one source lost for ``g``
+cycles (its blocks coast), every frame lost (the gateway off the bus while the plants move on),
+and gateways started mid-run. Before the recovery bound, gaps of more than ~150 cycles and every
+join gave FAULT on healthy agent 3 (the slow EHA block) at gap + 202 cycles, after the fixed
+200-cycle warm-up.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+from gateway.bus.protocol import AgentState, Counter, Counters
+from gateway.fdi.monitor import CycleReport, GatewayMonitor, MonitorConfig
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.agents import FloatArray
+from gateway.model.system import SystemConfig
+from gateway.sim.scenario import generate
+from gateway.sim.simulate import simulate
+from gateway.store.config import load_scenario
+from gateway.synthesis.design import FilterDesign
+
+COUNTERS = Counters(alive=Counter(16), cycle=Counter(4096))
+CYCLES = 14_000  # 14 s: room for a 10,000-cycle gap and what follows it
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    u: FloatArray  # (cycles, agents)
+    y: FloatArray  # (cycles, agents), as on the bus
+    agent_ids: tuple[int, ...]
+
+
+@pytest.fixture(scope="module")
+def run(system: SystemConfig, designs: dict[int, FilterDesign]) -> Run:
+    scenario = replace(load_scenario(), duration=CYCLES * system.frame_period, faults=())
+    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
+    signals = generate(
+        scenario, system.agent_ids, system.frame_period, bounds, [scenario.seed], with_faults=False
+    )
+    result = simulate(system, designs, signals)
+    return Run(signals.u[:, 0, :], result.positions[:, 0, :], system.agent_ids)
+
+
+def monitor(designs: dict[int, FilterDesign], thresholds: Thresholds, agent: int) -> GatewayMonitor:
+    return GatewayMonitor(
+        designs[agent],
+        thresholds.gateways[agent],
+        thresholds.persistence,
+        MonitorConfig(),  # the defaults the rig runs: deadline 2 cycles, start-up 200
+        counters=COUNTERS,
+    )
+
+
+def feed(
+    m: GatewayMonitor,
+    run: Run,
+    cycles: Iterable[int],
+    lost: dict[int, range] | None = None,
+) -> list[CycleReport]:
+    """SYNC and positions of ``cycles``; ``lost[source]``: cycles whose frame of that source (0:
+    every frame of the cycle) does not come. The ECUs answer every SYNC they get, so a lost
+    SYNC is lost at this gateway only: the plants moved on."""
+    lost = lost or {}
+    reports: list[CycleReport] = []
+    column = {j: c for c, j in enumerate(run.agent_ids)}
+    for k in cycles:
+        if k in lost.get(0, ()):
+            continue
+        counter, alive = COUNTERS.cycle.wrap(k), COUNTERS.alive.wrap(k)
+        commands = {j: float(run.u[k, c]) for j, c in column.items()}
+        reports += m.on_command(counter, alive, commands, k * 1e-3)
+        for j in m.members:
+            if k not in lost.get(j, ()):
+                reports += m.on_position(j, counter, alive, float(run.y[k, column[j]]), k * 1e-3)
+    return reports
+
+
+def faults(reports: list[CycleReport], members: tuple[int, ...]) -> list[tuple[int, int]]:
+    return [
+        (r.cycle, members[q])
+        for r in reports
+        for q, s in enumerate(r.states)
+        if s is AgentState.FAULT
+    ]
+
+
+GAPS = [1, 5, 150, 200, 1_000, 10_000]
+START = 2_500  # the gaps start after the start-up, on a moving plant
+AFTER = 2_000  # cycles run after a gap: more than the longest wait the bound gives (~800)
+
+
+@pytest.fixture(scope="module")
+def started(
+    designs: dict[int, FilterDesign], thresholds: Thresholds, run: Run
+) -> dict[int, GatewayMonitor]:
+    """Each gateway's monitor, started with the loop and run up to START."""
+    monitors = {}
+    for gateway in run.agent_ids:
+        m = monitor(designs, thresholds, gateway)
+        reports = feed(m, run, range(START))
+        assert all(s is AgentState.OK for s in reports[-1].states)
+        monitors[gateway] = m
+    return monitors
+
+
+@pytest.mark.parametrize("source", ["eha-neighbour", "own", "every-frame"])
+def test_no_false_fault_after_gaps_of_1_to_10000_cycles(
+    started: dict[int, GatewayMonitor], run: Run, source: str
+) -> None:
+    for gateway, warm in started.items():
+        lost_source = {"eha-neighbour": 3 if gateway != 3 else 1, "own": gateway}.get(source, 0)
+        for gap in GAPS:
+            m = copy.deepcopy(warm)
+            end = min(START + gap + AFTER, CYCLES)
+            reports = feed(m, run, range(START, end), {lost_source: range(START, START + gap)})
+            assert faults(reports, m.members) == [], (gateway, source, gap)
+            # Evaluated again before the end of the run, every component.
+            assert all(s is AgentState.OK for s in reports[-1].states), (gateway, source, gap)
+
+
+@pytest.mark.parametrize("join", [1, 150, 777, 4_096, 9_001])
+def test_no_false_fault_for_a_gateway_that_joins_mid_run(
+    designs: dict[int, FilterDesign], thresholds: Thresholds, run: Run, join: int
+) -> None:
+    for gateway in run.agent_ids:
+        m = monitor(designs, thresholds, gateway)
+        reports = feed(m, run, range(join, min(join + 4_000, CYCLES)))
+        assert faults(reports, m.members) == [], (gateway, join)
+        ready = [r.cycle for r in reports if all(s is AgentState.OK for s in r.states)]
+        assert ready, (gateway, join)
+        # Mid-run, the join bound asks for more than the 200-cycle floor for the EHA block.
+        assert ready[0] - reports[0].cycle > 200, (gateway, join)
+
+
+def test_one_lost_or_late_frame_costs_its_cycle_only(
+    started: dict[int, GatewayMonitor], run: Run
+) -> None:
+    for gateway, warm in started.items():
+        for source in run.agent_ids:
+            m = copy.deepcopy(warm)
+            reports = feed(m, run, range(START, START + 500), {source: range(START, START + 1)})
+            not_ok = [r.cycle for r in reports if any(s is not AgentState.OK for s in r.states)]
+            assert not_ok == [START], (gateway, source)
+
+
+def _coast(
+    warm: GatewayMonitor, run: Run, agent: int, gap: int, end: int
+) -> tuple[list[CycleReport], FloatArray, int]:
+    """Reports of a copy of ``warm`` whose ``agent`` frames are lost for ``gap`` cycles from
+    START, with the error bound and the wait the recovery gave when they came back."""
+    m = copy.deepcopy(warm)
+    q = m.members.index(agent)
+    at_resume: list[tuple[FloatArray, int]] = []
+    resume = m.recovery.resume
+
+    def spy(component: int) -> tuple[int, int]:
+        result = resume(component)
+        if component == q:
+            at_resume.append((m.recovery.error[q].copy(), result[1]))
+        return result
+
+    m.recovery.resume = spy  # type: ignore[method-assign]
+    reports = feed(m, run, range(START, end), {agent: range(START, START + gap)})
+    [(error, wait)] = at_resume
+    return reports, error, wait
+
+
+def test_the_bound_holds_for_the_coasted_filter(
+    started: dict[int, GatewayMonitor], run: Run
+) -> None:
+    """The residual of a filter that coasted ``g`` cycles differs from the uninterrupted one's by
+    at most the bound, ``D_q[k] · |e|``, on every cycle after the gap."""
+    gateway, agent = 1, 3
+    warm = started[gateway]
+    q = warm.members.index(agent)
+    block = warm.recovery.blocks[q]
+    for gap in (1, 5, 50, 300):
+        end = START + gap + 3_000
+        ref = {r.cycle: r.residual for r in feed(copy.deepcopy(warm), run, range(START, end))}
+        reports, error, wait = _coast(warm, run, agent, gap, end)
+        back = [r for r in reports if r.cycle >= START + gap]
+        diff = np.array([abs(r.residual[q] - ref[r.cycle][q]) for r in back])
+        decay = block.decay[: len(diff)]
+        bound = np.concatenate([decay @ error, np.full(len(diff) - len(decay), 0.0)])
+        assert np.all(diff <= bound + 1e-12), (gap, float(np.max(diff - bound)))
+        # ... and it waits until the bound fits the headroom, no longer.
+        assert bound[wait] <= block.headroom and (wait == 0 or bound[wait - 1] > block.headroom)
+        print(
+            f"gap {gap}: wait {wait} cycles, largest deviation {diff.max():.2e}"
+            f" (bound {bound.max():.2e})"
+        )
