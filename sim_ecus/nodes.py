@@ -159,6 +159,36 @@ class EcuNode:
         return [msg]
 
 
+class EcuGroup:
+    """Several simulated ECUs in one process on one bus, as a HIL simulator hosts every plant
+    model on one target: each command is decoded once and every ECU answers it in turn."""
+
+    def __init__(self, ecus: Sequence[EcuNode]) -> None:
+        if not ecus:
+            raise ValueError("EcuGroup: expected at least one ECU, got none")
+        self.ecus = tuple(ecus)
+        self.codec = ecus[0].codec
+        self._command_id = self.codec.frame_id("command")
+
+    @property
+    def last_activity(self) -> float | None:
+        times = [e.last_activity for e in self.ecus if e.last_activity is not None]
+        return max(times) if times else None
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id != self._command_id:
+            return []
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError:
+            for ecu in self.ecus:
+                ecu.bad_commands += 1
+            return []
+        if not isinstance(frame, CommandFrame):
+            return []
+        return [out for ecu in self.ecus for out in ecu.on_command(frame)]
+
+
 def scenario_arrays(
     agent_ids: Sequence[int], u: FloatArray, d: FloatArray, f: FloatArray
 ) -> Mapping[int, tuple[FloatArray, FloatArray]]:

@@ -140,3 +140,14 @@ def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConf
         raise ConfigError(f"--deadline-ms: expected a number of ms > 0, got {ms}")
     seconds = ms / 1e3 if ms is not None else args.deadline_cycles * frame_period
     return MonitorConfig(args.deadline_cycles, args.warmup_cycles, seconds)
+
+
+def add_realtime_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="1..99",
+        help="run the loop at SCHED_FIFO with this priority (needs CAP_SYS_NICE; the log says"
+        " when it was refused); the garbage collector is paused inside the loop either way",
+    )

@@ -8,12 +8,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gateway.cli._options import add_log_arguments, add_node_arguments, close_log, open_log_and_bus
+from gateway.cli._options import (
+    add_log_arguments,
+    add_node_arguments,
+    add_realtime_argument,
+    close_log,
+    open_log_and_bus,
+)
 from gateway.errors import ConfigError
 from gateway.runtime.node import Shutdown, run_node
+from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.store.config import load_system
 from gateway.workflows import hil_codec, hil_scenario
-from sim_ecus.nodes import FccNode, ecu_for
+from sim_ecus.nodes import EcuGroup, FccNode, ecu_for
 
 if TYPE_CHECKING:
     from gateway.cli._options import Subparsers
@@ -21,39 +28,46 @@ if TYPE_CHECKING:
 
 def _do_ecu(args: argparse.Namespace) -> int:
     system = load_system(args.config)
-    if args.agent not in system.models:
-        raise ConfigError(f"--agent: expected one of {list(system.agent_ids)}, got {args.agent}")
+    agents: list[int] = args.agent
+    unknown = [a for a in agents if a not in system.models]
+    if unknown or len(set(agents)) != len(agents):
+        raise ConfigError(
+            f"--agent: expected distinct agents of {list(system.agent_ids)}, got {agents}"
+        )
     codec = hil_codec(system)
     _, signals = hil_scenario(system, args.scenario)
-    resume = None
+    resume: dict[int, np.ndarray | None] = dict.fromkeys(agents)
     if args.resume:
         # The commands as the bus carries them (13-bit), exactly what the running ECU applied.
         fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
-        resume = np.array(
-            [
-                codec.decode(fcc.command(k)).commands[args.agent]  # type: ignore[union-attr]
-                for k in range(signals.cycles)
-            ]
-        )
-    node = ecu_for(
-        codec, system.models[args.agent], system.frame_period, signals, resume_commands=resume
-    )
+        decoded = [codec.decode(fcc.command(k)) for k in range(signals.cycles)]
+        for a in agents:
+            resume[a] = np.array([c.commands[a] for c in decoded])  # type: ignore[union-attr]
+    ecus = [
+        ecu_for(codec, system.models[a], system.frame_period, signals, resume_commands=resume[a])
+        for a in agents
+    ]
+    node = EcuGroup(ecus) if len(ecus) > 1 else ecus[0]
+    name = "ecu " + " ".join(str(a) for a in agents)
     log, bus = open_log_and_bus(args)
     try:
         with Shutdown() as stop:
-            print(f"ecu {args.agent}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
-            run_node(
-                bus,
-                node,
-                stop,
-                idle_timeout=args.idle_timeout,
-                period=system.frame_period,
-                log=log,
-            )
+            print(f"{name}: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
+            print(f"{name}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+            with no_gc_pauses():
+                run_node(
+                    bus,
+                    node,
+                    stop,
+                    idle_timeout=args.idle_timeout,
+                    period=system.frame_period,
+                    log=log,
+                )
     finally:
         bus.shutdown()
-        close_log(log, f"ecu {args.agent}")
-    print(f"ecu {args.agent}: answered up to cycle {node.cycle}", file=sys.stderr)
+        close_log(log, name)
+    for a, ecu in zip(agents, ecus, strict=True):
+        print(f"ecu {a}: answered up to cycle {ecu.cycle}", file=sys.stderr)
     return 0
 
 
@@ -67,7 +81,15 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     add_node_arguments(p)
     add_log_arguments(p)
-    p.add_argument("--agent", type=int, required=True, help="agent id of this ECU")
+    p.add_argument(
+        "--agent",
+        type=int,
+        nargs="+",
+        required=True,
+        help="agent id of this ECU; several (--agent 1 2 3): one process simulates them all,"
+        " as a HIL simulator hosts every plant model on one target",
+    )
+    add_realtime_argument(p)
     p.add_argument(
         "--resume",
         action="store_true",

@@ -10,9 +10,16 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from gateway.cli._options import add_log_arguments, add_node_arguments, close_log, open_log_and_bus
+from gateway.cli._options import (
+    add_log_arguments,
+    add_node_arguments,
+    add_realtime_argument,
+    close_log,
+    open_log_and_bus,
+)
 from gateway.cli._output import ProgressLine
-from gateway.runtime.node import Shutdown, run_fcc
+from gateway.runtime.node import FccSchedule, Shutdown, run_fcc
+from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.store.config import load_system
 from gateway.workflows import hil_codec, hil_scenario
 from sim_ecus.nodes import FccNode
@@ -29,14 +36,30 @@ def _do_fcc(args: argparse.Namespace) -> int:
     cycles = args.cycles or signals.cycles
     log, bus = open_log_and_bus(args)
     progress = ProgressLine("fcc")
+    schedule = FccSchedule()
     try:
         with Shutdown() as stop:
+            print(f"fcc: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
             stop.wait(args.start_delay)
-            done = run_fcc(bus, fcc, system.frame_period, cycles, stop, progress.update, log)
+            with no_gc_pauses():
+                done = run_fcc(
+                    bus,
+                    fcc,
+                    system.frame_period,
+                    cycles,
+                    stop,
+                    progress.update,
+                    log,
+                    schedule=schedule,
+                )
     finally:
         bus.shutdown()
         close_log(log)  # complete also on SIGINT/SIGTERM: Shutdown only set the event
-    print(f"fcc: sent {done} commands at {1 / system.frame_period:g} Hz", file=sys.stderr)
+    print(
+        f"fcc: sent {done} commands at {1 / system.frame_period:g} Hz;"
+        f" {schedule.summary(system.frame_period)}",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -56,4 +79,5 @@ def add_subparser(subparsers: Subparsers) -> None:
         default=0.0,
         help="seconds to wait before the first SYNC (default 0)",
     )
+    add_realtime_argument(p)
     p.set_defaults(func=_do_fcc)

@@ -17,6 +17,7 @@ from gateway.cli._options import (
     add_config_argument,
     add_log_arguments,
     add_monitor_arguments,
+    add_realtime_argument,
     close_log,
     monitor_config,
     open_log_and_bus,
@@ -24,6 +25,7 @@ from gateway.cli._options import (
 from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import GatewayNode, Shutdown, run_node
+from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.runtime.rig import make_gateway_node
 from gateway.store.artifacts import load_designs, load_thresholds
 from gateway.store.config import load_system
@@ -61,19 +63,18 @@ def _do_gateway(args: argparse.Namespace) -> int:
         raise
     try:
         with Shutdown() as stop:
-            print(
-                f"gateway {args.agent}: listening on {bus.channel_info}",
-                file=sys.stderr,
-                flush=True,
-            )
-            run_node(
-                bus,
-                node,
-                stop,
-                idle_timeout=args.idle_timeout,
-                period=system.frame_period,
-                log=log,
-            )
+            name = f"gateway {args.agent}"
+            print(f"{name}: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
+            print(f"{name}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+            with no_gc_pauses():
+                run_node(
+                    bus,
+                    node,
+                    stop,
+                    idle_timeout=args.idle_timeout,
+                    period=system.frame_period,
+                    log=log,
+                )
     finally:
         node.close()  # flushes the recording and the log, also on SIGINT/SIGTERM
         bus.shutdown()
@@ -117,6 +118,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         help="shared by all processes of one run, so the viewer shows them together",
     )
     add_monitor_arguments(p)
+    add_realtime_argument(p)
     p.add_argument(
         "--idle-timeout",
         type=float,

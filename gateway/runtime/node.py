@@ -32,7 +32,7 @@ from gateway.bus.health import FrameCounters
 from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
 from gateway.fdi.monitor import COMMAND, CycleReport, GatewayMonitor
-from sim_ecus.nodes import EcuNode, FccNode
+from sim_ecus.nodes import EcuGroup, EcuNode, FccNode
 
 Progress = Callable[[int, int], None]
 Clock = Callable[[], float]
@@ -340,6 +340,26 @@ class Shutdown:
             signal.signal(sig, handler)  # type: ignore[arg-type]
 
 
+SPIN = 0.0002  # s before each SYNC deadline that the FCC polls the clock instead of sleeping
+
+
+@dataclass
+class FccSchedule:
+    """How well the FCC kept its schedule: SYNCs sent more than a period after their deadline."""
+
+    sent: int = 0
+    late: int = 0  # sent more than one period after the deadline (after a stall)
+    worst: float = 0.0  # s, the largest lateness
+
+    def summary(self, period: float) -> str:
+        if not self.late:
+            return f"every SYNC within one period of its deadline (worst {self.worst * 1e3:.2f} ms)"
+        return (
+            f"{self.late} SYNCs more than one period late (worst {self.worst * 1e3:.1f} ms),"
+            " sent back to back to catch up"
+        )
+
+
 def run_fcc(
     bus: can.BusABC,
     fcc: FccNode,
@@ -348,19 +368,34 @@ def run_fcc(
     stop: threading.Event,
     progress: Progress | None = None,
     log: FrameLog | None = None,
+    *,
+    schedule: FccSchedule | None = None,
+    spin: float = SPIN,
 ) -> int:
-    """Send a SYNC every ``period`` seconds (absolute schedule: no drift)."""
+    """Send the SYNC of cycle ``k`` at ``start + k period`` (absolute deadlines: no drift).
+
+    It sleeps until ``spin`` before each deadline, then polls the clock, so the SYNC leaves
+    within microseconds of it rather than a scheduler tick late. After a stall it sends the
+    missed SYNCs back to back: every ECU steps on every cycle, so the plants stay in step with
+    the scenario and no gateway has to guess what a missing SYNC did (``schedule`` counts them).
+    """
+    schedule = schedule if schedule is not None else FccSchedule()
     start = time.perf_counter()
     every = max(cycles // 100, 1)
-    k = 0
     for k in range(cycles):
         if stop.is_set():
             return k
         target = start + k * period
-        delay = target - time.perf_counter()
+        delay = target - time.perf_counter() - spin
         if delay > 0:
             stop.wait(delay)
+        while time.perf_counter() < target:
+            pass
+        lateness = time.perf_counter() - target
+        schedule.worst = max(schedule.worst, lateness)
+        schedule.late += lateness > period
         _send(bus, fcc.command(k), log, fail=True)
+        schedule.sent += 1
         if progress is not None and k % every == 0:
             progress(k + 1, cycles)
     return cycles
@@ -368,7 +403,7 @@ def run_fcc(
 
 def run_node(
     bus: can.BusABC,
-    node: EcuNode | GatewayNode,
+    node: EcuNode | EcuGroup | GatewayNode,
     stop: threading.Event,
     idle_timeout: float | None = None,
     period: float = 0.001,
