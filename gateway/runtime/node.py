@@ -32,6 +32,7 @@ from gateway.bus.health import FrameCounters
 from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
 from gateway.fdi.monitor import COMMAND, CycleReport, GatewayMonitor
+from gateway.runtime.jitter import BusJitter, JitterCounts, JitterInjector
 from sim_ecus.nodes import EcuNode, FccNode
 
 Progress = Callable[[int, int], None]
@@ -238,6 +239,14 @@ class Listener(Protocol):
 Node = EcuNode | GatewayNode | StatusObserver | Listener
 
 
+@dataclass(frozen=True, slots=True)
+class EmbeddedRun:
+    """What :func:`run_embedded` did: cycles run, and the jitter injector's counts if any."""
+
+    cycles: int
+    jitter: JitterCounts | None = None
+
+
 def run_embedded(
     fcc: FccNode,
     nodes: Sequence[Node],
@@ -249,7 +258,8 @@ def run_embedded(
     *,
     period: float = 0.001,
     start_time: float | None = None,
-) -> int:
+    jitter: BusJitter | None = None,
+) -> EmbeddedRun:
     """Run ``cycles`` SYNC cycles with every node on its own ``virtual`` bus object.
 
     ``nodes[0]`` shares its bus object with the FCC, so it must be a node that does not need
@@ -258,13 +268,21 @@ def run_embedded(
     After each SYNC, the nodes' buses are drained round-robin until no frame is in flight, so
     every node sees every frame of the cycle before the next SYNC (as on a real bus within a
     period). ``log`` is given every frame in global send order, which is the order in which
-    every node receives them. Returns the number of cycles run (fewer if ``stop`` was set).
+    every node receives them. Returns the number of cycles run (fewer if ``stop`` was set) and,
+    with ``jitter``, what the injector did.
+
+    ``jitter`` (:class:`~gateway.runtime.jitter.BusJitter`) delays or drops ``ECU_Position``
+    frames, seeded, frame by frame: a frame of cycle ``k`` delayed by ``d`` is sent right after
+    the SYNC of ``k + d``, before the nodes answer that SYNC, from its ECU's bus object. The
+    SYNC and the gateways' frames are never touched. Delayed frames due after the last cycle
+    are never sent (counted as ``undelivered``).
 
     Frames carry the embedded bus's clock, not the wall clock (the loop runs faster than real
     time): the SYNC of cycle ``k`` is stamped ``start_time + k * period`` and every later frame
     of the cycle one microsecond after the one before, in send order. A log of the run then has
     the rig's timing and strictly increasing timestamps (whole microseconds, as candump writes
-    them). ``start_time`` defaults to the wall clock when the run starts.
+    them), also with ``jitter``: a delayed frame is stamped when it is sent. ``start_time``
+    defaults to the wall clock when the run starts.
     """
     buses = [
         can.Bus(
@@ -283,6 +301,17 @@ def run_embedded(
     start_us = round((time.time() if start_time is None else start_time) * 1e6)
     period_us = max(round(period * 1e6), 1)
     tick = start_us - 1  # bus time of the latest frame, in microseconds
+    injector = None if jitter is None else JitterInjector[tuple[can.BusABC, can.Message]](jitter)
+    positions = frozenset(fcc.codec.frame_id("position", j) for j in fcc.codec.agents)
+
+    def put(bus: can.BusABC, out: can.Message) -> None:
+        nonlocal tick
+        tick += 1
+        out.timestamp = tick / 1e6
+        bus.send(out)
+        if log is not None:
+            log(out)
+
     done = 0
     try:
         for k in range(cycles):
@@ -294,6 +323,8 @@ def run_embedded(
             fcc_bus.send(command)
             if log is not None:
                 log(command)
+            for late_bus, late in [] if injector is None else injector.due(k):
+                put(late_bus, late)
             busy = True
             while busy:
                 busy = False
@@ -302,11 +333,12 @@ def run_embedded(
                     while msg is not None:
                         busy = True
                         for out in node.on_message(msg):
-                            tick += 1
-                            out.timestamp = tick / 1e6
-                            bus.send(out)
-                            if log is not None:
-                                log(out)
+                            if (
+                                injector is None
+                                or out.arbitration_id not in positions
+                                or injector.offer((bus, out), k)
+                            ):
+                                put(bus, out)
                         msg = bus.recv(timeout=0)
             done = k + 1
             if progress is not None and (k % every == 0 or k == cycles - 1):
@@ -314,7 +346,7 @@ def run_embedded(
     finally:
         for bus in buses:
             bus.shutdown()
-    return done
+    return EmbeddedRun(done, None if injector is None else injector.counts)
 
 
 # --- one node per process, real time -------------------------------------------------------------

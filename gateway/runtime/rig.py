@@ -20,6 +20,7 @@ from gateway.fdi.monitor import GatewayMonitor, MonitorConfig
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.agents import FloatArray
 from gateway.model.system import SystemConfig
+from gateway.runtime.jitter import BusJitter, JitterCounts
 from gateway.runtime.node import (
     Clock,
     FrameLog,
@@ -44,6 +45,7 @@ class HilRun:
     ecus: dict[int, EcuNode]
     observer: StatusObserver
     recordings: list[Path] = field(default_factory=list)
+    jitter: JitterCounts | None = None  # what the jitter injector did (``build_and_run(jitter=)``)
 
 
 def scenario_signals(system: SystemConfig, scenario: Scenario) -> Signals:
@@ -118,10 +120,12 @@ def build_and_run(
     codec: FrameCodec | None = None,
     listeners: Sequence[Listener] = (),
     log: FrameLog | None = None,
+    jitter: BusJitter | None = None,
 ) -> HilRun:
     """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus.
 
-    ``log`` is given every frame on the bus, in the order every node sees them (see
+    ``log`` is given every frame on the bus, in the order every node sees them; ``jitter``
+    delays and drops position frames, and its counts are in :attr:`HilRun.jitter` (see
     :func:`gateway.runtime.node.run_embedded`).
     """
     codec = codec or FrameCodec(agents=system.agent_ids)
@@ -148,7 +152,7 @@ def build_and_run(
     )
     observer = StatusObserver(codec)
     try:
-        done = run_embedded(
+        result = run_embedded(
             fcc,
             [observer, *ecus.values(), *gateways.values(), *listeners],
             channel,
@@ -156,11 +160,12 @@ def build_and_run(
             progress,
             log=log,
             period=system.frame_period,
+            jitter=jitter,
         )
     finally:
         for g in gateways.values():
             g.close()
-    return HilRun(signals, done, gateways, ecus, observer, recordings)
+    return HilRun(signals, result.cycles, gateways, ecus, observer, recordings, result.jitter)
 
 
 def status_marks(observer: StatusObserver, agent_id: int) -> list[tuple[int, list[int]]]:
