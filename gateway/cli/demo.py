@@ -7,6 +7,7 @@ runs at the FCC's SYNC (``docs/timing.md``).
 from __future__ import annotations
 
 import argparse
+import math
 import subprocess
 import sys
 import time
@@ -20,8 +21,10 @@ from gateway.bus.codec import FrameCodec
 from gateway.bus.load import bus_load
 from gateway.cli._options import add_bus_arguments, add_config_argument, add_log_arguments, open_bus
 from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis
+from gateway.errors import ConfigError
 from gateway.logs.buslog import BusLogWriter, open_log
 from gateway.model.system import SystemConfig
+from gateway.runtime.jitter import BusJitter, JitterCounts
 from gateway.runtime.node import GatewayNode, StatusObserver
 from gateway.runtime.rig import build_and_run
 from gateway.sim.scenario import Scenario, Signals
@@ -39,6 +42,89 @@ from gateway.workflows import (
 if TYPE_CHECKING:
     from gateway.cli._options import Subparsers
 
+DEFAULT_JITTER_SEED = 2022
+
+
+def _fraction(text: str) -> float:
+    """A fraction in [0, 1] (``--drop``, the first half of ``--jitter``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], e.g. 0.001, got {text!r}")
+    return value
+
+
+def _jitter_spec(text: str) -> tuple[float, int]:
+    """``FRACTION:MAX_CYCLES`` of ``--jitter``."""
+    fraction, sep, cycles = text.partition(":")
+    expected = "expected FRACTION:MAX_CYCLES, a fraction in [0, 1] and a whole number of cycles"
+    try:
+        value = _fraction(fraction)
+        most = int(cycles)
+    except (argparse.ArgumentTypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"{expected} >= 1, e.g. 0.05:5, got {text!r}") from None
+    if not sep or most < 1:
+        raise argparse.ArgumentTypeError(f"{expected} >= 1, e.g. 0.05:5, got {text!r}")
+    return value, most
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def _bus_jitter(args: argparse.Namespace) -> BusJitter | None:
+    """The jitter ``--jitter/--drop/--jitter-seed`` ask for (``None``: none), or a usage
+    error: they are for the embedded bus only, and a seed alone injects nothing."""
+    if args.jitter is None and args.drop is None:
+        if args.jitter_seed is not None:
+            args.usage_error("--jitter-seed: expected with --jitter or --drop, got it alone")
+        return None
+    given = [f"--{n} {v}" for n, v in (("interface", args.interface), ("channel", args.channel))]
+    if args.interface is not None or args.channel is not None:
+        args.usage_error(
+            "--jitter/--drop: expected the embedded bus (no --interface/--channel), got"
+            f" {' '.join(g for g in given if not g.endswith(' None'))}: a real bus has its own"
+            " jitter"
+        )
+    delay, most = args.jitter if args.jitter is not None else (0.0, 1)
+    drop = 0.0 if args.drop is None else args.drop
+    if delay + drop > 1.0:
+        args.usage_error(
+            "--jitter FRACTION + --drop FRACTION: expected at most 1 (a frame is delayed,"
+            f" dropped or on time), got {delay:g} + {drop:g}"
+        )
+    try:
+        return BusJitter(
+            delay_fraction=delay,
+            max_delay_cycles=most,
+            drop_fraction=drop,
+            seed=DEFAULT_JITTER_SEED if args.jitter_seed is None else args.jitter_seed,
+        )
+    except ConfigError as exc:
+        args.usage_error(f"--jitter/--drop: {exc}")
+        raise  # not reached: usage_error exits
+
+
+def _jitter_line(jitter: BusJitter, counts: JitterCounts) -> str:
+    late = (
+        f" ({counts.undelivered} of them due after the last cycle, never sent)"
+        if counts.undelivered
+        else ""
+    )
+    return (
+        f"jitter on the embedded bus (seed {jitter.seed}): of {counts.offered:,} position frames"
+        f" {counts.delayed:,} delayed by 1-{jitter.max_delay_cycles} cycles{late},"
+        f" {counts.dropped:,} dropped"
+    )
+
 
 def _print_summary(
     system: SystemConfig,
@@ -51,6 +137,7 @@ def _print_summary(
     out_dir: Path,
     elapsed: float,
     log: BusLogWriter | None = None,
+    jitter: str | None = None,
 ) -> int:
     outcome_table, verdict, code = bus_diagnosis(system, scenario, observer, signals, cycles)
     print(
@@ -66,6 +153,8 @@ def _print_summary(
         f" (ceiling {load.max_frames_per_second:,.0f}-{load.max_frames_per_second_worst:,.0f}"
         " frames/s; on-change status frames come on top)"
     )
+    if jitter is not None:
+        print(jitter)
     for i, g in gateways.items():
         print(
             f"gateway {i}: {g.reports} cycles, bad frames {g.counters.bad or 0},"
@@ -84,6 +173,7 @@ def _print_summary(
 
 
 def _do_demo(args: argparse.Namespace) -> int:
+    jitter = _bus_jitter(args)
     system = load_system(args.config)
     hil_codec(system)
     scenario_path = args.scenario or preset_path(DEMO_SCENARIO)
@@ -99,7 +189,10 @@ def _do_demo(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     try:
         if args.interface is None and args.channel is None:
-            progress = ProgressLine(f"demo on the embedded virtual bus ({scenario.duration:g} s)")
+            note = "" if jitter is None else f", jitter seed {jitter.seed}"
+            progress = ProgressLine(
+                f"demo on the embedded virtual bus ({scenario.duration:g} s{note})"
+            )
             run = build_and_run(
                 system,
                 designs,
@@ -109,6 +202,7 @@ def _do_demo(args: argparse.Namespace) -> int:
                 recording_id=recording_id,
                 progress=progress.update,
                 log=log,
+                jitter=jitter,
             )
             if log is not None:
                 log.close()  # complete before the summary points at it
@@ -123,6 +217,7 @@ def _do_demo(args: argparse.Namespace) -> int:
                 out_dir,
                 time.perf_counter() - started,
                 log,
+                None if jitter is None or run.jitter is None else _jitter_line(jitter, run.jitter),
             )
         return _demo_processes(args, system, scenario, scenario_path, out_dir, recording_id, log)
     finally:
@@ -245,7 +340,9 @@ def add_subparser(subparsers: Subparsers) -> None:
         description="Run the paper scenario (cut at 44 s) through the FCC, the"
         " ECUs and the gateways. Default: all nodes in this process on"
         " python-can's embedded virtual bus. With --interface/--channel: one"
-        " process per node on that bus (e.g. socketcan vcan0).",
+        " process per node on that bus (e.g. socketcan vcan0). --jitter and --drop"
+        " delay or drop ECU position frames on the embedded bus, seeded (not in real"
+        " time: the loop stays as fast as the CPU allows).",
     )
     add_config_argument(p)
     add_bus_arguments(p)
@@ -268,4 +365,30 @@ def add_subparser(subparsers: Subparsers) -> None:
         default=2.0,
         help="multi-process: seconds for the nodes to start before the SYNC",
     )
-    p.set_defaults(func=_do_demo)
+    g = p.add_argument_group(
+        "jitter (embedded bus only: not with --interface/--channel, a real bus has its own)"
+    )
+    g.add_argument(
+        "--jitter",
+        type=_jitter_spec,
+        default=None,
+        metavar="FRACTION:MAX_CYCLES",
+        help="delay this fraction of the ECU position frames by 1..MAX_CYCLES cycles"
+        " (uniform), e.g. 0.05:5; a frame of cycle k delayed by d is sent right after the"
+        " SYNC of k+d",
+    )
+    g.add_argument(
+        "--drop",
+        type=_fraction,
+        default=None,
+        metavar="FRACTION",
+        help="never send this fraction of the ECU position frames, e.g. 0.001",
+    )
+    g.add_argument(
+        "--jitter-seed",
+        type=_seed,
+        default=None,
+        metavar="N",
+        help=f"seed of the delays and drops (default {DEFAULT_JITTER_SEED})",
+    )
+    p.set_defaults(func=_do_demo, usage_error=p.error)

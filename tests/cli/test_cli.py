@@ -119,3 +119,57 @@ def test_gateway_refuses_a_design_for_another_configuration(
     )
     assert code == 2
     assert "run 'hil-fdi design' again" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["--jitter", "0.05"],
+            "argument --jitter: expected FRACTION:MAX_CYCLES, a fraction in [0, 1] and a whole"
+            " number of cycles >= 1, e.g. 0.05:5, got '0.05'",
+        ),
+        (["--jitter", "1.5:5"], "got '1.5:5'"),
+        (["--jitter", "0.05:0"], "got '0.05:0'"),
+        (["--jitter", "0.05:2.5"], "got '0.05:2.5'"),
+        (
+            ["--drop", "-0.1"],
+            "argument --drop: expected a fraction in [0, 1], e.g. 0.001, got '-0.1'",
+        ),
+        (
+            ["--drop", "nan"],
+            "argument --drop: expected a fraction in [0, 1], e.g. 0.001, got 'nan'",
+        ),
+        (["--jitter-seed", "x"], "argument --jitter-seed: expected an integer >= 0, got 'x'"),
+        (["--jitter-seed", "4"], "--jitter-seed: expected with --jitter or --drop, got it alone"),
+        (
+            ["--jitter", "0.9:5", "--drop", "0.2"],
+            "--jitter FRACTION + --drop FRACTION: expected at most 1 (a frame is delayed, dropped"
+            " or on time), got 0.9 + 0.2",
+        ),
+        (
+            ["--jitter", "0.05:5", "--interface", "socketcan", "--channel", "vcan0"],
+            "--jitter/--drop: expected the embedded bus (no --interface/--channel), got"
+            " --interface socketcan --channel vcan0: a real bus has its own jitter",
+        ),
+        (["--drop", "0.001", "--channel", "vcan0"], "got --channel vcan0: a real bus"),
+    ],
+)
+def test_demo_refuses_bad_jitter_options_before_doing_anything(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: hil-fdi demo")
+    assert message in err
+
+
+def test_demo_help_explains_the_jitter_options(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "--jitter FRACTION:MAX_CYCLES" in out and "e.g. 0.05:5" in out
+    assert "--drop FRACTION" in out and "--jitter-seed N" in out and "(default 2022)" in out
+    assert "embedded bus only: not with --interface/--channel" in out

@@ -7,6 +7,8 @@ gateways' internals.
 
 from __future__ import annotations
 
+import itertools
+import re
 import signal
 import subprocess
 import sys
@@ -179,6 +181,45 @@ def test_a_replay_can_use_other_thresholds(
     assert code == 0
     assert faults(out) == set()
     assert status_frames(out)[0x122] == []  # --agent 1 only
+
+
+def test_a_jittered_run_replays_to_its_live_verdicts(
+    recorded: RecordedRun, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The recorded scenario again, with position frames delayed by up to 5 cycles and dropped
+    # (far more often than the demo's 0.05:5 and 0.001, so that a 4 s run has many of each).
+    out_dir = tmp_path / "demo"
+    argv = ["demo", "--scenario", str(recorded.scenario), "--design", str(recorded.design)]
+    argv += ["--thresholds", str(recorded.thresholds), "--out-dir", str(out_dir)]
+    code = main([*argv, "--jitter", "0.2:5", "--drop", "0.01", "--jitter-seed", "7"])
+    text = capsys.readouterr().out
+    log = out_dir / "bus.log"
+    assert code in (0, 1), text  # the verdicts are whatever they are; they must replay
+    line = next(x for x in text.splitlines() if x.startswith("jitter on the embedded bus"))
+    assert "(seed 7): of 12,000 position frames" in line and "delayed by 1-5 cycles" in line
+    # The log is in send order: strictly increasing timestamps, positions out of cycle order.
+    frames = list(can.LogReader(log))
+    assert all(a.timestamp < b.timestamp for a, b in itertools.pairwise(frames))
+    codec = FrameCodec(agents=(1, 2, 3))
+    sync_cycle = late = 0
+    positions = 0
+    for msg in frames:
+        if msg.arbitration_id == 0x100:
+            sync_cycle = codec.decode(msg).cycle  # type: ignore[union-attr]
+        elif msg.arbitration_id in (0x111, 0x112, 0x113):
+            positions += 1
+            late += codec.decode(msg).cycle != sync_cycle  # type: ignore[union-attr]
+    found = re.search(r"([\d,]+) delayed .*?(?:\((\d+) of them.*\))?, ([\d,]+) dropped", line)
+    assert found is not None, line
+    delayed, undelivered, dropped = (int((g or "0").replace(",", "")) for g in found.groups())
+    assert late == delayed - undelivered and 0.15 * 12_000 < late < 0.25 * 12_000
+    assert positions == 12_000 - dropped - undelivered and dropped > 50
+    out = tmp_path / "replay.log"
+    run_replay(recorded, log, out, capsys)
+    live, replayed = status_frames(log), status_frames(out)
+    for fid in STATUS_IDS:
+        assert len(live[fid]) >= 400
+        assert replayed[fid] == live[fid]
 
 
 # --- bad logs ------------------------------------------------------------------------------------
