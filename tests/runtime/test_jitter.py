@@ -11,18 +11,25 @@ import itertools
 import math
 import threading
 from collections import Counter
+from dataclasses import dataclass
 
 import can
+import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from gateway.bus.codec import FrameCodec
+from gateway.bus.protocol import AgentState
 from gateway.errors import ConfigError
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.runtime.jitter import BusJitter, JitterCounts, JitterInjector
-from gateway.runtime.rig import build_and_run
+from gateway.runtime.rig import build_and_run, bus_outcomes, status_history
+from gateway.sim.outcome import Outcome
 from gateway.sim.scenario import Scenario
+from gateway.store.config import load_scenario, preset_path
 from gateway.synthesis.design import FilterDesign
+from gateway.workflows import DEMO_SCENARIO
 
 # --- BusJitter ---------------------------------------------------------------------------------
 
@@ -231,3 +238,102 @@ def _by_cycle(frames: list[can.Message], command: int) -> list[tuple[int, can.Me
             k += 1
         out.append((k, m))
     return out
+
+
+# --- the paper scenario, clean and jittered ----------------------------------------------------
+
+DEMO_JITTER = BusJitter(delay_fraction=0.05, max_delay_cycles=5, drop_fraction=0.001, seed=2022)
+"""What ``hil-fdi demo --jitter 0.05:5 --drop 0.001`` injects (``--jitter-seed`` 2022)."""
+
+
+@dataclass(frozen=True)
+class DemoRun:
+    """The rows read off the bus and, per gateway, the states it reported per cycle."""
+
+    rows: list[Outcome]
+    history: dict[int, NDArray[np.int64]]
+    cycles: int
+    jitter: JitterCounts | None
+
+
+def _demo(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    thresholds: Thresholds,
+    jitter: BusJitter | None,
+) -> DemoRun:
+    """``hil-fdi demo``'s run on the embedded bus, read off the bus."""
+    scenario = load_scenario(preset_path(DEMO_SCENARIO))
+    run = build_and_run(
+        system,
+        designs,
+        thresholds,
+        scenario,
+        channel=f"test-demo-{threading.get_ident()}-{jitter is not None}",
+        jitter=jitter,
+    )
+    rows = bus_outcomes(run.observer, run.signals, run.cycles, system, scenario)
+    history = {i: status_history(run.observer, i, run.cycles) for i in system.agent_ids}
+    return DemoRun(rows, history, run.cycles, run.jitter)
+
+
+@pytest.fixture(scope="module")
+def clean_demo(
+    system: SystemConfig, designs: dict[int, FilterDesign], thresholds: Thresholds
+) -> DemoRun:
+    return _demo(system, designs, thresholds, None)
+
+
+@pytest.mark.slow
+def test_paper_scenario_with_jitter_is_detected_and_isolated_like_the_clean_run(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    thresholds: Thresholds,
+    clean_demo: DemoRun,
+) -> None:
+    """Late and lost position frames (5 % up to 5 cycles late, 0.1 % lost) must not cost a
+    detection: every gateway detects and isolates every fault it monitors within 20 cycles
+    of the clean run, with no FAULT before an onset (``docs/timing.md``, late frames)."""
+    jittered = _demo(system, designs, thresholds, DEMO_JITTER)
+    assert jittered.cycles == clean_demo.cycles == 44_000
+    counts = jittered.jitter
+    assert counts is not None and counts.offered == 3 * 44_000
+    scenario = load_scenario(preset_path(DEMO_SCENARIO))
+    onsets = {j: round(t / system.frame_period) for j, t in scenario.fault_onsets().items()}
+    period = system.frame_period
+    # What happened, whatever the verdict: in the assertion messages.
+    lines = [
+        f"jitter {counts}",
+        "gateway agent: clean detection cycle, jittered detection cycle (difference);"
+        " after the first 1000 cycles: OK, NOT_READY, COMM_LOST, FAULT cycles; FAULT cycles"
+        " before the onset",
+    ]
+    failures: list[str] = []
+    clean_rows = {(r.agent, r.monitored): r for r in clean_demo.rows}
+    for row in jittered.rows:
+        i, j = row.agent, row.monitored
+        clean = clean_rows[(i, j)]
+        states = jittered.history[i][:, j - 1]
+        after_startup = states[round(1.0 / period) :]
+        seen = [
+            int(np.sum(after_startup == s))
+            for s in (AgentState.OK, AgentState.NOT_READY, AgentState.COMM_LOST, AgentState.FAULT)
+        ]
+        early = int(np.sum(states[: onsets.get(j, len(states))] == AgentState.FAULT))
+        c = None if clean.detected_at is None else round(clean.detected_at / period)
+        d = None if row.detected_at is None else round(row.detected_at / period)
+        lines.append(
+            f"  {i} {j}: {c}, {d} ({None if c is None or d is None else d - c});"
+            f" {', '.join(map(str, seen))}; {early}"
+        )
+        assert clean.onset is None or clean.isolated, clean  # the reference itself
+        if row.onset is not None and not row.isolated:
+            failures.append(f"gateway {i} did not detect and isolate agent {j}'s fault")
+        if c is not None and d is not None and abs(d - c) > 20:
+            failures.append(f"gateway {i}, agent {j}: detected at {d}, clean {c}")
+        if row.false_alarms or early:
+            failures.append(
+                f"gateway {i}, agent {j}: {row.false_alarms} false alarms,"
+                f" {early} FAULT cycles before the onset"
+            )
+    assert not failures, "\n".join([*failures, *lines])
