@@ -460,6 +460,8 @@ class FaultLatency:
 
     def resolve(self) -> None:
         """Complete the episodes whose status frame was stamped since :meth:`status_frame`."""
+        if not (self._raised_now or self._unsent):
+            return
         if self._raised_now:  # raised but no status frame given: the send time is unknown
             self._record(self._raised_now, math.nan)
             self._raised_now = []

@@ -32,6 +32,7 @@ from gateway.bus.health import FrameCounters
 from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
 from gateway.fdi.monitor import COMMAND, CycleReport, GatewayMonitor
+from gateway.fdi.telemetry import GatewayTelemetry, TimingSummary
 from sim_ecus.nodes import EcuNode, FccNode
 
 Progress = Callable[[int, int], None]
@@ -75,6 +76,11 @@ class GatewayNode:
 
     ``clock`` gives the time the SYNC watchdog (:meth:`on_idle`) compares with: the monotonic
     clock live, the recorded frame's timestamp in replay (:mod:`gateway.logs.replay`).
+
+    ``telemetry`` measures the timing from the frames' receive timestamps (``msg.timestamp``)
+    and, for the status frames that raise a FAULT, the send timestamp their sender sets on
+    the returned message (:mod:`gateway.fdi.telemetry`); :meth:`timing` gives the figures,
+    the recorder gets them every ``timing_period`` cycles and at :meth:`close`.
     """
 
     def __init__(
@@ -86,6 +92,7 @@ class GatewayNode:
         residual_period: int = 10,
         recorder: GatewayRecorderLike | None = None,
         clock: Clock = time.monotonic,
+        timing_period: int = 1000,
     ) -> None:
         self.codec = codec
         self.clock = clock
@@ -105,9 +112,13 @@ class GatewayNode:
         self._last_lost: float | None = None
         self.last_activity: float | None = None  # clock time of the last SYNC
         self._residual_capacity = codec.residual_capacity(self.agent)
+        self.telemetry = GatewayTelemetry.for_monitor(monitor)
+        self.timing_period = timing_period
+        self._last_report: CycleReport | None = None
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         self.counters.received += 1
+        self.telemetry.faults.resolve()  # the status frames sent since the last call
         try:
             frame = self.codec.decode(msg)
         except BadFrameError as exc:
@@ -124,10 +135,12 @@ class GatewayNode:
             if self._last_lost is not None:
                 self.events.append("SYNC back: re-synchronising")
                 self._last_lost = None
+            self.telemetry.sync.on_sync(frame.cycle, msg.timestamp)
             reports = self.monitor.on_command(
                 frame.cycle, frame.alive, frame.commands, msg.timestamp
             )
         elif isinstance(frame, PositionFrame):
+            self.telemetry.sync.on_position(frame.agent, frame.cycle, msg.timestamp)
             reports = self.monitor.on_position(
                 frame.agent, frame.cycle, frame.alive, frame.position, msg.timestamp
             )
@@ -161,17 +174,22 @@ class GatewayNode:
         for report in reports:
             self.reports += 1
             self.events.extend(report.events)
+            raised = self.telemetry.faults.on_report(report)
+            self._last_report = report
             if self.recorder is not None:
                 self.recorder.add(report, self.monitor, self.counters)
+                if self.reports % self.timing_period == 0:
+                    self.recorder.add_timing(report.cycle, report.timestamp, self.timing())
             if report.changed or report.cycle % self.status_period == 0:
                 states = {
                     j: AgentState(int(s))
                     for j, s in zip(self.monitor.members, report.states, strict=True)
                 }
-                out.append(
-                    self.codec.encode_status(self.agent, report.counter, self.alive, states).message
-                )
+                status = self.codec.encode_status(self.agent, report.counter, self.alive, states)
+                out.append(status.message)
                 self.alive = self.codec.counters.alive.advance(self.alive)
+                if raised:
+                    self.telemetry.faults.status_frame(status.message)
             if report.cycle % self.residual_period == 0 and np.all(np.isfinite(report.residual)):
                 # Monitoring only: what does not fit the frame is not sent (the status frame
                 # carries every verdict).
@@ -183,8 +201,15 @@ class GatewayNode:
                 )
         return out
 
+    def timing(self) -> TimingSummary:
+        """The timing figures so far, with the monitor's deadline counts per source."""
+        return self.telemetry.summary(self.monitor.health)
+
     def close(self) -> None:
         if self.recorder is not None:
+            last = self._last_report
+            if last is not None:
+                self.recorder.add_timing(last.cycle, last.timestamp, self.timing())
             self.recorder.close()
 
 
@@ -197,6 +222,8 @@ class GatewayRecorderLike(Protocol):
     def add(
         self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters
     ) -> None: ...
+
+    def add_timing(self, cycle: int, timestamp: float, timing: TimingSummary) -> None: ...
 
     def close(self) -> None: ...
 

@@ -21,16 +21,23 @@ from gateway.model.agents import FloatArray
 if TYPE_CHECKING:
     from gateway.bus.health import FrameCounters
     from gateway.fdi.monitor import CycleReport, GatewayMonitor
+    from gateway.fdi.telemetry import TimingSummary
 
 APPLICATION_ID = "hil-fdi"
 
 
-def blueprint(agent_ids: Sequence[int]) -> rrb.Blueprint:
-    """One panel per gateway agent: its residuals against their thresholds."""
+def blueprint(agent_ids: Sequence[int], *, timing: bool = False) -> rrb.Blueprint:
+    """One panel per gateway agent: its residuals against their thresholds (and, with
+    ``timing``, a second one with its timing figures, ``/timing/agent_<i>``)."""
     panels = [
         rrb.TimeSeriesView(origin=f"/agent_{i}", name=f"Gateway {i}: residuals vs thresholds")
         for i in agent_ids
     ]
+    if timing:
+        panels += [
+            rrb.TimeSeriesView(origin=f"/timing/agent_{i}", name=f"Gateway {i}: timing (ms)")
+            for i in agent_ids
+        ]
     return rrb.Blueprint(rrb.Vertical(*panels), collapse_panels=True)
 
 
@@ -112,6 +119,13 @@ class GatewayRecorder:
     ``threshold_lower``, ``state`` (verdict codes, see the DBC), ``health/<source>`` (frames
     received, missing, late, invalid) and ``bad_frames``; timelines ``cycle`` and
     ``bus_time`` (the SYNC frame's bus timestamp).
+
+    Timing figures (:meth:`add_timing`, every 1000 cycles and at the end; their own panel)
+    under ``/timing/agent_<i>``: ``sync_to_position/agent_<j>`` (p50, p99, max in ms),
+    ``deadline/agent_<j>`` (the monitor's missing and late frames), ``sync_period`` (p50,
+    p99, max and the largest deviation from the frame period, ms) and, once a fault was
+    raised, ``fault_to_status/agent_<j>`` (cycles from the first crossing and ms from the SYNC
+    to the status frame, of the latest episode).
     """
 
     def __init__(
@@ -136,7 +150,7 @@ class GatewayRecorder:
             sinks.append(rr.FileSink(str(path)))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint([agent_id]))
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint([agent_id], timing=True))
         self.path = path
         self.batch = batch
         self.upper = np.asarray(upper, dtype=np.float64)
@@ -149,6 +163,12 @@ class GatewayRecorder:
         names = [f"agent {j}" for j in self.members]
         for entity in ("residual", "z", "positions", "state"):
             series_style(self.rec, f"{base}/{entity}", names)
+        timing = f"/timing/agent_{agent_id}"
+        for j in self.members:
+            series_style(self.rec, f"{timing}/sync_to_position/agent_{j}", ["p50", "p99", "max"])
+            series_style(self.rec, f"{timing}/deadline/agent_{j}", ["missing", "late"])
+            series_style(self.rec, f"{timing}/fault_to_status/agent_{j}", ["cycles", "ms"])
+        series_style(self.rec, f"{timing}/sync_period", ["p50", "p99", "max", "deviation"])
 
     def add(self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters) -> None:
         self._cycles.append(report.cycle)
@@ -169,6 +189,36 @@ class GatewayRecorder:
         self.samples += 1
         if len(self._cycles) >= self.batch:
             self.flush()
+
+    def add_timing(self, cycle: int, timestamp: float, timing: TimingSummary) -> None:
+        """The timing figures so far, as one row per entity at ``cycle`` (NaN: no data yet)."""
+        base = f"/timing/agent_{self.agent}"
+        ms = 1e3
+        rows: dict[str, list[float]] = {}
+        for s in timing.sync.sources:
+            lat = s.latency
+            rows[f"sync_to_position/agent_{s.source}"] = [lat.p50 * ms, lat.p99 * ms, lat.max * ms]
+            rows[f"deadline/agent_{s.source}"] = [float(s.missing), float(s.late)]
+        p = timing.sync.sync_period
+        rows["sync_period"] = [p.p50 * ms, p.p99 * ms, p.max * ms, timing.sync.deviation * ms]
+        latest = {e.agent: e for e in timing.faults}
+        for j, e in latest.items():
+            rows[f"fault_to_status/agent_{j}"] = [float(e.cycles), e.seconds * ms]
+        indexes = [
+            rr.TimeColumn("cycle", sequence=np.array([cycle], dtype=np.int64)),
+            rr.TimeColumn(
+                "bus_time", timestamp=np.array([timestamp if np.isfinite(timestamp) else 0.0])
+            ),
+        ]
+        for entity, values in rows.items():
+            rr.send_columns(
+                f"{base}/{entity}",
+                indexes=indexes,
+                columns=rr.Scalars.columns(scalars=np.array(values, dtype=np.float64)).partition(
+                    [len(values)]
+                ),
+                recording=self.rec,
+            )
 
     def flush(self) -> None:
         if not self._cycles:
