@@ -24,6 +24,7 @@ timestamps are the frames' own, given by the caller.
 from __future__ import annotations
 
 import math
+from array import array
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -126,7 +127,9 @@ class LatencyHistogram:
         self.resolution = float(resolution)
         self.bins = bins
         self._inverse = 1.0 / self.resolution
-        self._counts = np.zeros(bins + 1, dtype=np.int64)
+        # array.array: a compact C array of int64, and a Python-level increment is several
+        # times cheaper than on a numpy array (the per-frame path); numpy reads it in place.
+        self._counts = array("q", bytes(8 * (bins + 1)))
         self.count = 0
         self.negative = 0
         self.invalid = 0
@@ -138,18 +141,20 @@ class LatencyHistogram:
         return self.bins * self.resolution
 
     def add(self, value: float) -> None:
-        if math.isnan(value):
+        if value >= 0:
+            i = int(value * self._inverse)
+            self._counts[i if i < self.bins else self.bins] += 1
+        elif value < 0:
+            self.negative += 1
+            self._counts[0] += 1
+        else:  # NaN
             self.invalid += 1
             return
-        if value < 0:
-            self.negative += 1
-            i = 0
-        else:
-            i = min(int(value * self._inverse), self.bins)
-        self._counts[i] += 1
         self.count += 1
-        self.max = max(self.max, value)
-        self.min = min(self.min, value)
+        if value > self.max:  # noqa: PLR1730 (cheaper than the builtin, per frame)
+            self.max = value
+        if value < self.min:  # noqa: PLR1730
+            self.min = value
 
     def extend(self, values: Iterable[float]) -> None:
         for v in values:
@@ -159,7 +164,10 @@ class LatencyHistogram:
         """The ``q`` quantile (``0 < q <= 1``, nearest rank) to within one bin; NaN if empty."""
         if not 0 < q <= 1:
             raise ValueError(f"quantile: expected 0 < q <= 1, got {q}")
-        return self._quantiles(np.cumsum(self._counts), (q,))[0]
+        return self._quantiles(np.cumsum(self._view()), (q,))[0]
+
+    def _view(self) -> np.ndarray[Any, np.dtype[np.int64]]:
+        return np.frombuffer(self._counts, dtype=np.int64)
 
     def _quantiles(self, cumulative: np.ndarray[Any, Any], qs: Sequence[float]) -> list[float]:
         if self.count == 0:
@@ -174,10 +182,10 @@ class LatencyHistogram:
     def later_than(self, limit: float) -> int:
         """Samples at or beyond ``limit`` (to the bin: the bins from ``limit`` on)."""
         start = min(max(round(limit * self._inverse), 0), self.bins)
-        return int(self._counts[start:].sum())
+        return int(self._view()[start:].sum())
 
     def stats(self, limits: Sequence[float] = LATE_LIMITS) -> LatencyStats:
-        p50, p99 = self._quantiles(np.cumsum(self._counts), (0.5, 0.99))
+        p50, p99 = self._quantiles(np.cumsum(self._view()), (0.5, 0.99))
         empty = self.count == 0
         return LatencyStats(
             count=self.count,
@@ -275,10 +283,10 @@ class SyncTiming:
         last = self._last_counter
         if last is not None:
             gap = (counter - last) % self.modulo
-            if gap == 0 or gap >= self.modulo // 2:
+            half = self.modulo // 2
+            if gap == 0 or gap >= half:
                 return
             self.sync_period.add(timestamp - self._last_time)
-            half = self.modulo // 2
             for c in range(last + 1, last + gap + 1):
                 self._sync_time[(c + half) % self.modulo] = math.nan
         self._sync_time[counter % self.modulo] = timestamp
@@ -413,13 +421,15 @@ class FaultLatency:
         if not (isinstance(n, int) and n >= 1):
             raise ConfigError(f"n: expected an integer >= 1, got {n!r}")
         self.members = tuple(members)
-        self.upper = np.asarray(upper, dtype=np.float64)
-        self.lower = np.asarray(lower, dtype=np.float64)
-        if self.upper.shape != (len(self.members),) or self.lower.shape != self.upper.shape:
+        up = np.asarray(upper, dtype=np.float64)
+        lo = np.asarray(lower, dtype=np.float64)
+        if up.shape != (len(self.members),) or lo.shape != up.shape:
             raise ConfigError(
                 f"thresholds: expected {len(self.members)} upper and lower values,"
-                f" got {self.upper.shape} and {self.lower.shape}"
+                f" got {up.shape} and {lo.shape}"
             )
+        # Python floats: three comparisons per cycle are cheaper than numpy's on 3-vectors.
+        self._bands = list(zip(up.tolist(), lo.tolist(), strict=True))
         self.n = n
         self._exceeding: list[deque[int]] = [deque(maxlen=n) for _ in self.members]
         self._fault = [False] * len(self.members)
@@ -430,12 +440,13 @@ class FaultLatency:
 
     def on_report(self, report: CycleReport) -> bool:
         """Take one cycle's report; True when a ``FAULT`` was raised in it."""
-        r = report.residual
-        out = (r > self.upper) | (r < self.lower)
+        residual = report.residual.tolist()
         raised = False
         for q, state in enumerate(report.states):
             if state is AgentState.OK or state is AgentState.FAULT:
-                if out[q]:
+                up, lo = self._bands[q]
+                r = residual[q]
+                if r > up or r < lo:
                     self._exceeding[q].append(report.cycle)
                 if state is AgentState.FAULT and not self._fault[q]:
                     window = [c for c in self._exceeding[q] if c > report.cycle - self.n]

@@ -63,7 +63,7 @@ def test_memory_is_bounded_by_the_bins() -> None:
     size = sys.getsizeof(h._counts)
     h.extend(np.linspace(0.0, 1.0, 200_000))  # far beyond the cap too
     assert sys.getsizeof(h._counts) == size
-    assert h._counts.nbytes == 8 * 50_001
+    assert h._counts.itemsize * len(h._counts) == 8 * 50_001
     assert h.count == 200_000
 
 
