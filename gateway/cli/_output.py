@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TextIO
 
 import numpy as np
 
+from gateway.fdi.telemetry import FaultEpisode, LatencyStats, SyncSummary, TimingSummary
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import StatusObserver
 from gateway.runtime.rig import bus_outcomes
@@ -131,3 +132,94 @@ def bus_diagnosis(
         return table(OUTCOME_HEADERS, outcome_rows(rows)), verdict, 1
     verdict = "every fault detected and isolated by every gateway that monitors it; no false alarm"
     return table(OUTCOME_HEADERS, outcome_rows(rows)), verdict, 0
+
+
+# --- timing ------------------------------------------------------------------------------------
+
+
+def _ms(x: float) -> str:
+    return "-" if not np.isfinite(x) else f"{x * 1e3:.3f}"
+
+
+def _spread(s: LatencyStats) -> str:
+    return f"p50 {_ms(s.p50)} p99 {_ms(s.p99)} max {_ms(s.max)} ms"
+
+
+def timing_lines(name: str, timing: TimingSummary, episodes: int = 10) -> list[str]:
+    """One line per source (each position source, the SYNC), then the latest fault episodes."""
+    lines = []
+    for src in timing.sync.sources:
+        lines.append(
+            f"{name}: agent {src.source} SYNC->position {_spread(src.latency)}"
+            f" ({src.latency.count} frames, {src.latency.later_than(0.002)} >= 2 ms);"
+            f" deadline misses: {src.missing} missing, {src.late} late"
+        )
+    sync = timing.sync
+    lines.append(
+        f"{name}: SYNC period {_spread(sync.sync_period)}, up to {_ms(sync.deviation)} ms"
+        f" from the nominal {sync.period * 1e3:g} ms ({sync.sync_period.count} intervals)"
+    )
+    shown = timing.faults[-episodes:]
+    if timing.faults_raised > len(shown):
+        lines.append(f"{name}: {timing.faults_raised} faults raised, the latest {len(shown)}:")
+    for e in shown:
+        lines.append(
+            f"{name}: agent {e.agent} FAULT: {e.cycles} cycles from the first crossing"
+            f" (cycle {e.crossing_cycle}) to the status frame (cycle {e.status_cycle}),"
+            f" {_ms(e.seconds)} ms from that cycle's SYNC to its send"
+        )
+    return lines
+
+
+def timing_table(
+    watcher: SyncSummary,
+    faults: Mapping[int, Sequence[FaultEpisode] | str],
+    clock: str,
+) -> str:
+    """The demo's timing table: the bus watcher's figures per ECU, then each gateway's
+    fault-to-status latency (``faults``: its episodes, or why there are none to show).
+
+    ``clock`` says what the timestamps are (receive times, or the embedded bus's own clock).
+    """
+    rows: list[list[object]] = [
+        [
+            f"ECU {s.source}",
+            s.latency.count,
+            _ms(s.latency.p50),
+            _ms(s.latency.p99),
+            _ms(s.latency.max),
+            s.latency.later_than(0.002),
+            s.latency.later_than(0.005),
+        ]
+        for s in watcher.sources
+    ]
+    p = watcher.sync_period
+    lines = [
+        f"timing as the bus watcher saw it ({clock}):",
+        table(
+            ["SYNC->position", "frames", "p50 ms", "p99 ms", "max ms", ">= 2 ms", ">= 5 ms"], rows
+        ),
+        f"SYNC period: p50 {_ms(p.p50)} p99 {_ms(p.p99)} max {_ms(p.max)} ms, min"
+        f" {_ms(p.min)} ms ({p.count} intervals; nominal {watcher.period * 1e3:g} ms,"
+        f" largest deviation {_ms(watcher.deviation)} ms)",
+        "",
+        "fault-to-status latency (cycles from the first threshold crossing to the status frame"
+        " carrying FAULT; ms from that cycle's SYNC to the frame's send):",
+    ]
+    fault_rows: list[list[object]] = []
+    for gateway, episodes in faults.items():
+        if isinstance(episodes, str):
+            fault_rows.append([gateway, episodes, "", "", "", ""])
+            continue
+        if not episodes:
+            fault_rows.append([gateway, "no fault raised", "", "", "", ""])
+        for e in episodes:
+            fault_rows.append(
+                [gateway, e.agent, e.crossing_cycle, e.status_cycle, e.cycles, _ms(e.seconds)]
+            )
+    lines.append(
+        table(
+            ["gateway", "agent", "crossing", "status cycle", "cycles", "SYNC->sent ms"], fault_rows
+        )
+    )
+    return "\n".join(lines)

@@ -11,7 +11,7 @@ import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,12 +19,16 @@ from typing import TYPE_CHECKING
 from gateway.bus.codec import FrameCodec
 from gateway.bus.load import bus_load
 from gateway.cli._options import add_bus_arguments, add_config_argument, add_log_arguments, open_bus
-from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis
+from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis, timing_table
+from gateway.errors import ConfigError
+from gateway.fdi.telemetry import FaultEpisode
 from gateway.logs.buslog import BusLogWriter, open_log
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import GatewayNode, StatusObserver
 from gateway.runtime.rig import build_and_run
+from gateway.runtime.watch import TimingWatcher
 from gateway.sim.scenario import Scenario, Signals
+from gateway.store.artifacts import load_fault_episodes, save_timing, timing_path
 from gateway.store.config import load_scenario, load_system, preset_path
 from gateway.workflows import (
     DEFAULT_DESIGN,
@@ -51,6 +55,7 @@ def _print_summary(
     out_dir: Path,
     elapsed: float,
     log: BusLogWriter | None = None,
+    timing: str | None = None,
 ) -> int:
     outcome_table, verdict, code = bus_diagnosis(system, scenario, observer, signals, cycles)
     print(
@@ -79,6 +84,8 @@ def _print_summary(
     if log is not None:
         files = " ".join(str(f) for f in log.files)
         print(f"bus log: {log.frames} frames in {files}\nreplay it: hil-fdi replay {log.path}")
+    if timing is not None:
+        print(f"\n{timing}")
     print(verdict)
     return code
 
@@ -100,6 +107,7 @@ def _do_demo(args: argparse.Namespace) -> int:
     try:
         if args.interface is None and args.channel is None:
             progress = ProgressLine(f"demo on the embedded virtual bus ({scenario.duration:g} s)")
+            watcher = TimingWatcher(FrameCodec(agents=system.agent_ids), system.frame_period)
             run = build_and_run(
                 system,
                 designs,
@@ -109,9 +117,13 @@ def _do_demo(args: argparse.Namespace) -> int:
                 recording_id=recording_id,
                 progress=progress.update,
                 log=log,
+                listeners=[watcher],
             )
             if log is not None:
                 log.close()  # complete before the summary points at it
+            for i, g in run.gateways.items():
+                save_timing(timing_path(out_dir, i), g.timing(), f"gateway {i}")
+            faults = {i: g.timing().faults for i, g in run.gateways.items()}
             return _print_summary(
                 system,
                 scenario,
@@ -123,11 +135,45 @@ def _do_demo(args: argparse.Namespace) -> int:
                 out_dir,
                 time.perf_counter() - started,
                 log,
+                _watcher_timing(watcher, faults, out_dir, EMBEDDED_CLOCK),
             )
         return _demo_processes(args, system, scenario, scenario_path, out_dir, recording_id, log)
     finally:
         if log is not None:
             log.close()
+
+
+EMBEDDED_CLOCK = (
+    "synthetic timestamps: the embedded bus's own clock, SYNC k at start + k T and each later"
+    " frame of the cycle 1 µs after the one before; not a real-time measurement"
+)
+LIVE_CLOCK = "receive timestamps of this process's bus"
+
+
+def _watcher_timing(
+    watcher: TimingWatcher,
+    faults: Mapping[int, Sequence[FaultEpisode] | str],
+    out_dir: Path,
+    clock: str,
+) -> str:
+    """The timing table; the watcher's figures also go to ``out_dir/timing.json``."""
+    path = out_dir / "timing.json"
+    save_timing(path, watcher.summary(), f"demo bus watcher ({clock})")
+    return f"{timing_table(watcher.summary(), faults, clock)}\ntiming figures: {path}"
+
+
+def _gateway_faults(
+    out_dir: Path, agent_ids: Sequence[int]
+) -> dict[int, tuple[FaultEpisode, ...] | str]:
+    """Each gateway's fault episodes from the timing file it wrote at exit (or why not)."""
+    faults: dict[int, tuple[FaultEpisode, ...] | str] = {}
+    for i in agent_ids:
+        path = timing_path(out_dir, i)
+        try:
+            faults[i] = load_fault_episodes(path)
+        except ConfigError as exc:
+            faults[i] = f"no timing figures ({exc})" if path.exists() else f"no {path.name}"
+    return faults
 
 
 def _demo_processes(
@@ -165,6 +211,7 @@ def _demo_processes(
 
     codec = FrameCodec(agents=system.agent_ids)
     observer = StatusObserver(codec)
+    watcher = TimingWatcher(codec, system.frame_period)
     bus = open_bus(args)
     try:
         for i in system.agent_ids:
@@ -199,6 +246,7 @@ def _demo_processes(
             msg = bus.recv(timeout=0.1)
             if msg is not None:
                 observer.on_message(msg)
+                watcher.on_message(msg)
                 if log is not None:
                     log(msg)
 
@@ -234,6 +282,7 @@ def _demo_processes(
         out_dir,
         time.perf_counter() - started,
         log,
+        _watcher_timing(watcher, _gateway_faults(out_dir, system.agent_ids), out_dir, LIVE_CLOCK),
     )
     return code or (1 if failed else 0)
 

@@ -19,12 +19,13 @@ from gateway.cli._options import (
     close_log,
     open_log_and_bus,
 )
+from gateway.cli._output import timing_lines
 from gateway.errors import ConfigError
 from gateway.fdi.monitor import MonitorConfig
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import GatewayNode, Shutdown, run_node
 from gateway.runtime.rig import make_gateway_node
-from gateway.store.artifacts import load_designs, load_thresholds
+from gateway.store.artifacts import load_designs, load_thresholds, save_timing, timing_path
 from gateway.store.config import load_system
 from gateway.workflows import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, hil_codec
 
@@ -87,6 +88,13 @@ def _do_gateway(args: argparse.Namespace) -> int:
     )
     for event in node.events[-20:]:
         print(f"gateway {args.agent}: {event}", file=sys.stderr)
+    timing = node.timing()
+    for line in timing_lines(f"gateway {args.agent}", timing):
+        print(line, file=sys.stderr)
+    if args.record:
+        path = timing_path(Path(args.record), args.agent)
+        save_timing(path, timing, f"gateway {args.agent}")
+        print(f"gateway {args.agent}: timing figures in {path}", file=sys.stderr)
     return 0
 
 

@@ -20,12 +20,14 @@ import numpy as np
 
 from gateway.errors import ConfigError, SynthesisError
 from gateway.fdi.decision import Persistence
+from gateway.fdi.telemetry import FaultEpisode, SyncSummary, TimingSummary
 from gateway.fdi.thresholds import GatewayThresholds, Thresholds, design_fingerprint
 from gateway.model.system import SystemConfig
 from gateway.synthesis.design import FilterBlock, FilterDesign, Norms, Verification, frozen
 
 DESIGN_FORMAT = "hil-fdi-design/2"
 THRESHOLDS_FORMAT = "hil-fdi-thresholds/1"
+TIMING_FORMAT = "hil-fdi-timing/1"
 
 
 def _float(x: float) -> float | str:
@@ -306,3 +308,39 @@ def make_design(
     if rejected:
         raise SynthesisError(f"the designs of agents {rejected} failed their verification")
     save_designs(path, {o.agent_id: o.design for o in outcomes if o.design is not None}, system)
+
+
+# --- timing figures ----------------------------------------------------------------------------
+
+
+def timing_path(record_dir: Path, agent_id: int) -> Path:
+    """Where gateway ``agent_id`` writes its timing figures: next to its recording."""
+    return record_dir / f"gateway_{agent_id}_timing.json"
+
+
+def save_timing(path: Path, timing: TimingSummary | SyncSummary, source: str) -> None:
+    """A gateway's (or a bus watcher's) timing figures as JSON (seconds; null: no data).
+
+    ``source`` says who measured them (``gateway 1``, ``demo bus watcher``).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, {"format": TIMING_FORMAT, "measured_by": source, **timing.to_dict()})
+
+
+def load_fault_episodes(path: Path) -> tuple[FaultEpisode, ...]:
+    """The fault episodes of a gateway's timing file (:func:`save_timing`)."""
+    data = _read_json(path, TIMING_FORMAT, "timing file")
+    episodes = data.get("faults")
+    if not isinstance(episodes, list):
+        got = type(episodes).__name__
+        raise ConfigError(f"{path}: faults: expected a list of fault episodes, got {got}")
+    return tuple(
+        FaultEpisode.from_dict(e, f"{path}: faults.{n}")
+        if isinstance(e, dict)
+        else _not_an_episode(path, n, e)
+        for n, e in enumerate(episodes)
+    )
+
+
+def _not_an_episode(path: Path, n: int, value: object) -> FaultEpisode:
+    raise ConfigError(f"{path}: faults.{n}: expected a mapping, got {type(value).__name__}")

@@ -78,6 +78,14 @@ def test_demo_on_the_embedded_bus_prints_the_table(
         "gateway_2.rrd",
         "gateway_3.rrd",
     ]
+    # The timing table (synthetic bus clock, said so) and its JSON files.
+    assert "timing as the bus watcher saw it (synthetic timestamps" in out
+    assert out.count("ECU ") == 3
+    run = tmp_path / "run"
+    assert json.loads((run / "timing.json").read_text())["sync_period"]["count"] == 1999
+    for i in (1, 2, 3):
+        faults = json.loads((run / f"gateway_{i}_timing.json").read_text())["faults"]
+        assert [e["agent"] for e in faults] == [2]
 
 
 def test_bench_prints_its_figures(
