@@ -83,6 +83,16 @@ def _seed(text: str) -> int:
     return value
 
 
+def _rt_priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 2 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"expected an integer 2..99, got {text!r}")
+    return value
+
+
 def _bus_jitter(args: argparse.Namespace) -> BusJitter | None:
     """The jitter ``--jitter/--drop/--jitter-seed`` ask for (``None``: none), or a usage
     error: they are for the embedded bus only, and a seed alone injects nothing."""
@@ -329,10 +339,20 @@ def _demo_processes(
                     *(["--config", str(args.config)] if args.config else []),
                 ],
             )
-        for j in system.agent_ids:
-            spawn(f"ecu_{j}", ["ecu", "--agent", str(j), *common, "--idle-timeout", "3"])
+        # Real-time scheduling for the nodes that make the loop's timing, the FCC above the
+        # ECUs, not for the gateways (see gateway.runtime.realtime: the RT budget of a small host).
+        rt = args.rt_priority
+        fcc_rt = [] if rt is None else ["--rt-priority", str(rt)]
+        ecu_rt = [] if rt is None else ["--rt-priority", str(rt - 1)]
+        ecu_groups = [system.agent_ids] if args.group_ecus else [(j,) for j in system.agent_ids]
+        for group in ecu_groups:
+            agents = [str(j) for j in group]
+            spawn(
+                "ecu_" + "_".join(agents),
+                ["ecu", "--agent", *agents, *common, "--idle-timeout", "3", *ecu_rt],
+            )
         time.sleep(args.start_delay)
-        spawn("fcc", ["fcc", *common])
+        spawn("fcc", ["fcc", *common, *fcc_rt])
         started = time.perf_counter()
         fcc_proc = procs[-1]
 
@@ -414,6 +434,22 @@ def add_subparser(subparsers: Subparsers) -> None:
         type=float,
         default=2.0,
         help="multi-process: seconds for the nodes to start before the SYNC",
+    )
+    g = p.add_argument_group("real time (with --interface/--channel: one process per node)")
+    g.add_argument(
+        "--group-ecus",
+        action="store_true",
+        help="simulate every ECU in one process (hil-fdi ecu --agent 1 2 3), as a HIL"
+        " simulator hosts every plant model on one target; the gateways stay one process each",
+    )
+    g.add_argument(
+        "--rt-priority",
+        type=_rt_priority,
+        default=None,
+        metavar="2..99",
+        help="SCHED_FIFO for the FCC at this priority and the ECUs one below (needs"
+        " CAP_SYS_NICE); the gateways and this watcher keep normal scheduling, which leaves"
+        " the kernel's real-time budget to the loop's clock",
     )
     g = p.add_argument_group(
         "jitter (embedded bus only: not with --interface/--channel, a real bus has its own)"

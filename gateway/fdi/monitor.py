@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gateway.bus.protocol import AgentState, Counters
 from gateway.errors import ConfigError
@@ -103,6 +104,19 @@ class _Pending:
     invalid: set[int] = field(default_factory=set)
 
 
+LATE_HISTORY = 32  # cycles back a late position frame still corrects the filter
+
+
+@dataclass
+class _Step:
+    """What one decided cycle fed the filter, kept for late frames (out-of-sequence data)."""
+
+    x: FloatArray  # the filter's state before the cycle
+    positions: FloatArray  # (m,) NaN where missing or invalid
+    u: FloatArray | None  # (1, m) the commands; None: not stepped
+    invalid: frozenset[int]
+
+
 class GatewayMonitor:
     """Decision core of gateway ``design.agent_id``."""
 
@@ -143,6 +157,9 @@ class GatewayMonitor:
         self._latest = -np.inf  # the latest timestamp of a frame (the seconds deadline's clock)
         self.recovery = Recovery(design, thresholds, self.config.warmup_cycles)
         self._was_available = np.zeros(m, dtype=bool)
+        self._history: dict[int, _Step] = {}
+        self._gap = np.full((m, 2), -1, dtype=np.int64)  # per component: its last gap's cycles
+        self.late_used = 0  # late position frames that corrected the filter afterwards
         self._states: tuple[AgentState, ...] = tuple(AgentState.NOT_READY for _ in self.members)
         self.processed = 0
 
@@ -184,7 +201,8 @@ class GatewayMonitor:
             return []  # another gateway's business, or nothing aligned before the first SYNC
         cycle = self._unwrap(counter)
         if cycle < self._next:
-            self.health[agent].late += 1  # its cycle is closed: not data any more
+            self.health[agent].late += 1  # its cycle is closed: its verdict stands
+            self._late_position(agent, cycle, position)
             return []
         self.health[agent].received += 1
         self._latest = max(self._latest, timestamp)
@@ -213,6 +231,46 @@ class GatewayMonitor:
         pending.invalid.add(source)
         pending.positions.pop(source, None)
         return self._drain()
+
+    def _late_position(self, agent: int, cycle: int, position: float) -> None:
+        """A position frame after its cycle was decided: the verdicts stand (it was COMM_LOST),
+        but the filter is stepped again from that cycle with it, so its state is what it would
+        have been with the frame on time, and a gap it fills completely costs nothing more."""
+        step = self._history.get(cycle)
+        q = self.members.index(agent)
+        if step is None or agent in step.invalid or not np.isnan(step.positions[q]):
+            return  # too old, its cycle had a bad frame of this source, or a duplicate
+        step.positions[q] = position
+        self.late_used += 1
+        x = step.x.copy()
+        for k in range(cycle, self._next):
+            s = self._history[k]
+            s.x = x.copy()
+            if s.u is not None:
+                self.filter.x[0] = x
+                z, available = self._z(s.positions)
+                self.filter.step(np.nan_to_num(z)[None, :], s.u, available)
+                x = self.filter.x[0].copy()
+        self.filter.x[0] = x
+        for q2 in range(len(self.members)):
+            start, end = self._gap[q2]
+            if 0 <= start < end and all(
+                k in self._history
+                and self._z(self._history[k].positions)[1][q2]
+                and self._history[k].u is not None
+                for k in range(start, end)
+            ):
+                self.recovery.repair(q2, self._next - start)
+                self._gap[q2] = -1
+
+    def _z(self, positions: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """``z_i`` from the positions that exist (NaN where a component lacks its own position
+        or the neighbour's), and which components have both."""
+        z = np.nan_to_num(positions) @ self._z_map.T
+        missing = np.isnan(positions)
+        z[missing[0] | missing] = np.nan
+        z[0] = positions[0]
+        return z, ~(missing[0] | missing)
 
     def _alive_ok(self, source: int, cycle: int, alive: int) -> bool:
         """E2E alive check: the counter advances by at least 1 and at most the cycles since the
@@ -275,12 +333,7 @@ class GatewayMonitor:
                 source_state[j] = AgentState.COMM_LOST
                 self.health[j].missing += 1
         positions = np.array([p.positions.get(j, np.nan) for j in self.members])
-        # z_i from the positions that exist (NaN * 0 would poison every component), NaN where
-        # a component lacks its own position or the neighbour's.
-        z = np.nan_to_num(positions) @ self._z_map.T
-        missing = np.isnan(positions)
-        z[missing[0] | missing] = np.nan
-        z[0] = positions[0]
+        z, _ = self._z(positions)
         own = self.members[0]
         available = np.zeros(m, dtype=bool)
         reason: list[AgentState] = []
@@ -297,6 +350,7 @@ class GatewayMonitor:
         if self.processed == 0 and command_ok and np.all(positions == 0.0):
             self.recovery.start_at_rest()
         x = self.filter.x[0].copy()
+        u = None
         if command_ok:
             assert p.command is not None
             u = np.array([[p.command[j] for j in self.members]])
@@ -304,26 +358,31 @@ class GatewayMonitor:
         else:
             r = np.full(m, np.nan)  # no SYNC: the actuators did not step either
         x_next = self.filter.x[0]
+        self._history[cycle] = _Step(x, positions.copy(), u, frozenset(p.invalid))
+        self._history.pop(cycle - LATE_HISTORY, None)
         states: list[AgentState] = []
         exceed = np.zeros(m, dtype=bool)
         for q, j in enumerate(self.members):
             if not available[q]:
                 if self._was_available[q]:
                     events.append(f"agent {j}: {reason[q].name} (cycle {cycle})")
+                if self._was_available[q] or self._gap[q, 0] < 0:
+                    self._gap[q] = (cycle, -1)
                 self._was_available[q] = False
                 self.recovery.lost(q, x_next, stepped=command_ok)
                 self.latch.reset(q)
                 states.append(reason[q])
                 continue
             if not self._was_available[q]:
+                self._gap[q, 1] = cycle
                 gap, wait = self.recovery.resume(q)
-                if gap and wait >= 0:
+                if gap and not self.recovery.joining[q]:
                     events.append(
                         f"agent {j}: frames back after {gap} cycles, NOT_READY for {wait}"
                         f" (recovery bound) (cycle {cycle})"
                     )
                 elif gap:
-                    events.append(f"agent {j}: frames back, re-synchronising (cycle {cycle})")
+                    events.append(f"agent {j}: frames back while joining (cycle {cycle})")
             self._was_available[q] = True
             if not self.recovery.ready(q):
                 states.append(AgentState.NOT_READY)
@@ -332,8 +391,8 @@ class GatewayMonitor:
             states.append(AgentState.OK)
         evaluated = np.array([s is AgentState.OK for s in states])
         alarm = self.latch.step(exceed & evaluated)
-        if command_ok:
-            self.recovery.observe(x, x_next, u[0], evaluated & ~exceed & ~alarm)
+        if u is not None:
+            self.recovery.observe(x, x_next, u[0], evaluated & ~exceed & ~alarm, available)
         states = [
             AgentState.FAULT if (evaluated[q] and alarm[q]) else s for q, s in enumerate(states)
         ]

@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gateway.fdi.thresholds import GatewayThresholds
 from gateway.model.agents import FloatArray
@@ -71,6 +72,12 @@ class BlockBound:
         transient = self.decay[since:] @ error
         fits = np.flatnonzero(transient <= self.headroom)
         return int(fits[0]) if fits.size else horizon - since
+
+    def transient(self, error: FloatArray, cycles: int) -> float:
+        """Bound of the residual transient of ``error`` from ``cycles`` on (tail maximum)."""
+        if cycles >= self.decay.shape[0]:
+            return 0.0
+        return float(self.decay[cycles] @ error)
 
     def decayed(self, error: FloatArray, cycles: int) -> FloatArray:
         """Bound of an error ``error`` after ``cycles`` cycles with data: ``|A_q^k| |e|``."""
@@ -135,27 +142,44 @@ class Recovery:
         self.x_max = np.zeros(n)
         self.nu_max = np.zeros(n)
         self.dx_max = np.zeros(n)
+        self.nu_join = np.zeros(n)  # the same while joining: for a gap during the join only
+        self.dx_join = np.zeros(n)
         m = len(self.blocks)
         self.error = [np.zeros(b.states.stop - b.states.start) for b in self.blocks]
         self.joining = np.ones(m, dtype=bool)  # no state known yet: the join bound applies
         self.at_rest = np.zeros(m, dtype=bool)  # joined at the loop's start: no join error
-        self.age = np.zeros(m, dtype=np.int64)  # available cycles since the join or the gap
-        self.wait = np.zeros(m, dtype=np.int64)  # after a gap: cycles NOT_READY (the bound)
+        self.join_age = np.zeros(m, dtype=np.int64)  # available cycles since the start
+        self.age = np.zeros(m, dtype=np.int64)  # available cycles since the last gap
+        self.wait = np.zeros(m, dtype=np.int64)  # after that gap: cycles NOT_READY (the bound)
         self.gap = np.zeros(m, dtype=np.int64)  # consecutive unavailable cycles
+        # At the start of the last gap: (error, age, join_age), for :meth:`repair`.
+        self._before_gap: list[tuple[FloatArray, int, int] | None] = [None] * m
 
     def observe(
-        self, x: FloatArray, x_next: FloatArray, u: FloatArray, healthy: np.ndarray
+        self,
+        x: FloatArray,
+        x_next: FloatArray,
+        u: FloatArray,
+        healthy: NDArray[np.bool_],
+        available: NDArray[np.bool_],
     ) -> None:
-        """A stepped cycle: ``x`` before, ``x_next`` after, ``healthy[q]`` evaluated OK."""
+        """A stepped cycle: ``x`` before, ``x_next`` after, ``healthy[q]`` evaluated within its
+        thresholds, ``available[q]`` its data present. The corrections of a block that is still
+        joining are kept apart (a gap during the join needs them; they include the join's own
+        transient, and a fault that came meanwhile, so they would overstate later gaps)."""
         np.maximum(self.x_max, np.abs(x_next), out=self.x_max)
-        if not healthy.any():
+        joining = available & self.joining
+        if not (healthy.any() or joining.any()):
             return
         nu = np.abs(x_next - (x @ self._a_coast_t + u @ self._b_u_t))
         dx = np.abs(x_next - x)
-        for q in np.flatnonzero(healthy):
+        for q in np.flatnonzero(healthy | joining):
             s = self.blocks[q].states
-            np.maximum(self.nu_max[s], nu[s], out=self.nu_max[s])
-            np.maximum(self.dx_max[s], dx[s], out=self.dx_max[s])
+            nu_max, dx_max = (
+                (self.nu_join, self.dx_join) if joining[q] else (self.nu_max, self.dx_max)
+            )
+            np.maximum(nu_max[s], nu[s], out=nu_max[s])
+            np.maximum(dx_max[s], dx[s], out=dx_max[s])
 
     def start_at_rest(self) -> None:
         """Every position of the gateway's first cycle is exactly 0, as before the plants' first
@@ -165,44 +189,66 @@ class Recovery:
     def lost(self, q: int, x: FloatArray, stepped: bool) -> None:
         """Component ``q`` was unavailable this cycle (``x``: the filter state after it)."""
         b = self.blocks[q]
-        if self.gap[q] == 0 and not self.joining[q]:
+        if self.gap[q] == 0:
+            self._before_gap[q] = (self.error[q].copy(), int(self.age[q]), int(self.join_age[q]))
             self.error[q] = b.decayed(self.error[q], int(self.age[q]))
         self.gap[q] += 1
-        if self.joining[q]:
-            self.age[q] = 0  # the join starts again once the frames are back, not at rest
-            self.at_rest[q] = False
-            return
         s = b.states
+        nu_max, dx_max = (
+            (self.nu_join, self.dx_join) if self.joining[q] else (self.nu_max, self.dx_max)
+        )
         if stepped:
-            e = b.coast @ self.error[q] + self.nu_max[s]
+            e = b.coast @ self.error[q] + nu_max[s]
         else:
-            e = self.error[q] + self.dx_max[s]
+            e = self.error[q] + dx_max[s]
         self.error[q] = np.minimum(e, np.abs(x[s]) + self.x_max[s])
 
     def resume(self, q: int) -> tuple[int, int]:
-        """Component ``q`` is back: (gap length, cycles it stays NOT_READY; -1 for a join)."""
+        """Component ``q`` is back: (gap length, cycles the gap's bound keeps it NOT_READY;
+        while it joins, the join bound may keep it longer)."""
         gap = int(self.gap[q])
         self.gap[q] = 0
         self.age[q] = 0
-        if self.joining[q]:
-            return gap, -1
         self.wait[q] = self.blocks[q].cycles_to_fit(self.error[q])
         return gap, int(self.wait[q])
 
+    def repair(self, q: int, cycles: int) -> None:
+        """The late frames of ``q``'s last gap all came and the filter was stepped again with
+        them: its error is what it was before the gap, ``cycles`` (the gap's first cycle to
+        now) available cycles older, and it needs no wait."""
+        before = self._before_gap[q]
+        if before is None:
+            return
+        error, age, join_age = before
+        self.error[q] = error
+        self.age[q] = age + cycles
+        self.join_age[q] = join_age + cycles
+        self.wait[q] = 0
+        self.gap[q] = 0
+        self._before_gap[q] = None
+
+    def join_error(self, q: int) -> FloatArray:
+        """Bound of the join's error at its start: the unknown state, ``JOIN_FACTOR x_max``."""
+        if self.at_rest[q]:
+            return np.zeros(self.blocks[q].states.stop - self.blocks[q].states.start)
+        return JOIN_FACTOR * self.x_max[self.blocks[q].states]
+
     def ready(self, q: int) -> bool:
         """One more available cycle of ``q``: may it be evaluated in this one?"""
-        age = int(self.age[q])
+        age, join_age = int(self.age[q]), int(self.join_age[q])
         self.age[q] += 1
+        self.join_age[q] += 1
         b = self.blocks[q]
-        if self.joining[q]:
-            if age < self.floor:
-                return False
-            error = JOIN_FACTOR * self.x_max[b.states]
-            if self.at_rest[q]:
-                error = np.zeros_like(error)
-            elif b.cycles_to_fit(error, since=age) > 0:
-                return False
-            self.joining[q] = False
-            self.error[q] = error  # the join's error, ``age`` cycles ago
-            return True
-        return bool(age >= self.wait[q])
+        if not self.joining[q]:
+            return bool(age >= self.wait[q])
+        if join_age < self.floor:
+            return False
+        # Both transients at once: the join's and any gap's since, within the headroom together.
+        join = self.join_error(q)
+        transient = b.transient(join, join_age) + b.transient(self.error[q], age)
+        if transient > b.headroom:
+            return False
+        self.joining[q] = False
+        # One error from now on, dated at the gap: the join's decayed to then, plus the gap's.
+        self.error[q] = b.decayed(join, join_age - age) + self.error[q]
+        return True

@@ -305,6 +305,31 @@ def test_missing_position_is_comm_lost_in_its_cycle_then_warm_up(
         assert (health.missing, health.counter_jumps) == (1, 0), agent  # alive moved on
 
 
+def test_late_position_frame_corrects_the_filter_afterwards(
+    make_monitor: MonitorFactory, trajectory: Trajectory, warmup: int
+) -> None:
+    """A position frame after its deadline: its cycle stays COMM_LOST, but the filter is stepped
+    again from that cycle with it, so the residuals are the on-time ones from then on and the
+    component is evaluated at once."""
+    for agent, lost in MISSING:
+        for delay in (2, 3, 5):
+            late = Position(agent, SPOILT)
+            after = Sync(SPOILT + delay)
+            run = drive(
+                make_monitor(), trajectory, edit(nominal(), {late: [], after: [after, late]})
+            )
+            case = (agent, delay)
+            assert run.verdicts == recovered(warmup, [(1, lost)], lost), case
+            assert (run.monitor.health[agent].late, run.monitor.late_used) == (1, 1), case
+            np.testing.assert_allclose(
+                [r.residual for r in run.reports[SPOILT + delay :]],
+                trajectory.residual[SPOILT + delay : CYCLES],
+                rtol=0,
+                atol=1e-12,
+                err_msg=str(case),
+            )
+
+
 def test_missing_position_at_the_counter_wrap(
     make_monitor: MonitorFactory, trajectory: Trajectory, warmup: int
 ) -> None:

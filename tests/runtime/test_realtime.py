@@ -1,0 +1,254 @@
+"""The rig in real time: ``hil-fdi demo`` at the paper preset's 1 ms over a kernel bus.
+
+Every node is an OS process (the FCC, the ECU simulator, three gateways, and the demo watching
+the bus) on python-can's ``udp_multicast`` interface, inside a network namespace this test
+makes (``unshare -n``: ``lo`` up, IPv4 multicast routed to it), so nothing leaves that
+namespace's loopback. The verdicts are decoded from the demo's bus log with cantools and the DBC,
+never with the project's codec. Run with ``pytest -m realtime``; ``scripts/test`` runs them in
+their own stage, on a quiet machine. Without namespaces they skip with what is missing, and
+under ``CI=true`` that is a failure.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cantools
+import numpy as np
+import pytest
+
+from gateway.bus.codec import default_dbc_path
+from gateway.store.config import load_scenario, preset_path
+from gateway.workflows import DEMO_SCENARIO
+
+pytestmark = pytest.mark.realtime
+
+GROUP = "239.74.163.2"  # IPv4 multicast (IPv6 multicast does not route on lo here)
+PERIOD = 0.001
+STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
+NETNS = 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$@"'
+
+
+def _namespace_problem() -> str | None:
+    for tool in ("unshare", "ip", "nsenter"):
+        if shutil.which(tool) is None:
+            return f"{tool} (util-linux / iproute2) is not installed"
+    probe = subprocess.run(
+        ["unshare", "-n", "bash", "-c", NETNS, "netns", "true"], capture_output=True, text=True
+    )
+    if probe.returncode != 0:
+        return f"cannot make a network namespace (unshare -n, as root): {probe.stderr.strip()}"
+    return None
+
+
+@pytest.fixture(scope="module")
+def netns() -> None:
+    problem = _namespace_problem()
+    if problem is None:
+        return
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"the real-time tests must run in CI: {problem}")
+    pytest.skip(problem)
+
+
+def start_demo(out: Path, *extra: str) -> subprocess.Popen[str]:
+    argv = [sys.executable, "-m", "gateway", "demo", "--interface", "udp_multicast"]
+    argv += ["--channel", GROUP, "--out-dir", str(out), *extra]
+    return subprocess.Popen(
+        ["unshare", "-n", "bash", "-c", NETNS, "netns", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def children(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            continue
+    return found
+
+
+def assert_isolated(demo: subprocess.Popen[str]) -> list[int]:
+    """The demo and every node it started are in a namespace of their own, with only ``lo``."""
+    ours = os.readlink("/proc/self/ns/net")
+    theirs = os.readlink(f"/proc/{demo.pid}/ns/net")
+    assert theirs != ours, "the demo runs in this machine's network namespace"
+    nodes = children(demo.pid)
+    assert nodes, "the demo started no node processes"
+    for pid in nodes:
+        try:
+            assert os.readlink(f"/proc/{pid}/ns/net") == theirs, f"node {pid} left the namespace"
+        except FileNotFoundError:
+            continue  # a short-lived helper process that is gone again
+    links = subprocess.run(
+        ["nsenter", f"--net=/proc/{demo.pid}/ns/net", "ip", "-o", "link"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert [line.split(":")[1].strip() for line in links.splitlines()] == ["lo"], links
+    return nodes
+
+
+# --- the bus log, decoded with cantools ---------------------------------------------------------
+
+
+@functools.cache
+def dbc() -> cantools.database.can.Database:
+    return cantools.database.load_file(str(default_dbc_path()), strict=True)  # type: ignore[return-value]
+
+
+def read_log(path: Path) -> list[tuple[float, int, bytes]]:
+    """``(timestamp, id, data)`` of a candump-format log (python-can adds " R"/" T")."""
+    frames = []
+    for line in path.read_text().splitlines():
+        stamp, _, frame = line.split()[:3]
+        can_id, _, data = frame.partition("#")
+        frames.append((float(stamp.strip("()")), int(can_id, 16), bytes.fromhex(data)))
+    return frames
+
+
+def unwrapped(frames: list[tuple[float, int, bytes]]) -> list[tuple[float, str, int, dict]]:
+    """``(time, message name, cycle, signals)`` of every frame the DBC knows, its cycle counter
+    unwrapped against the latest SYNC in the log (SYNCs come every millisecond, so each is
+    within half the counter's range of the one before)."""
+    modulo = 4096
+    latest: int | None = None
+    out = []
+    for t, fid, data in frames:
+        try:
+            message = dbc().get_message_by_frame_id(fid)
+        except KeyError:
+            continue
+        signals = message.decode(data, decode_choices=False)
+        counter = int(signals["Cycle"])
+        if latest is None:
+            cycle = counter
+        else:
+            cycle = latest + (counter - latest + modulo // 2) % modulo - modulo // 2
+        if message.name == "FCC_Command":
+            latest = cycle if latest is None else max(latest, cycle)
+        out.append((t, message.name, cycle, signals))
+    return out
+
+
+def verdicts(decoded: list[tuple[float, str, int, dict]], gateway: int) -> list[tuple[int, dict]]:
+    """(cycle, {agent: state}) of every GW_Status frame of ``gateway``, in bus order."""
+    return [
+        (cycle, {a: STATE[int(sig[f"State_A{a}"])] for a in (1, 2, 3)})
+        for _, name, cycle, sig in decoded
+        if name == f"GW_Status_{gateway}"
+    ]
+
+
+def timing(decoded: list[tuple[float, str, int, dict]]) -> str:
+    """SYNC-to-position latency per ECU and the SYNC period, as the watcher's bus saw them."""
+    sync = {c: t for t, name, c, _ in decoded if name == "FCC_Command"}
+    lines = []
+    for agent in (1, 2, 3):
+        lat = np.array(
+            [
+                t - sync[c]
+                for t, name, c, _ in decoded
+                if name == f"ECU_Position_{agent}" and c in sync
+            ]
+        )
+        lines.append(
+            f"ECU {agent}: {lat.size} positions, SYNC-to-position p50 {np.median(lat) * 1e3:.2f}"
+            f" ms, p99 {np.quantile(lat, 0.99) * 1e3:.2f} ms, max {lat.max() * 1e3:.2f} ms,"
+            f" later than 5 ms {np.mean(lat > 0.005):.3%}"
+        )
+    times = np.array([sync[c] for c in sorted(sync)])
+    period = np.diff(times)
+    lines.append(
+        f"SYNC: {times.size} frames, period p50 {np.median(period) * 1e3:.3f} ms, p99"
+        f" {np.quantile(period, 0.99) * 1e3:.3f} ms, max {period.max() * 1e3:.2f} ms"
+    )
+    return "\n".join(lines)
+
+
+def test_paper_scenario_in_real_time_at_1_ms(netns: None, tmp_path: Path) -> None:
+    """The 44 s demo at 1 ms, the ECUs in one simulator process, one process per gateway, the
+    FCC and the ECU simulator at SCHED_FIFO: every fault detected and isolated by every
+    gateway, none before its onset."""
+    out = tmp_path / "rig"
+    started = time.perf_counter()
+    demo = start_demo(out, "--group-ecus", "--rt-priority", "50")
+    try:
+        time.sleep(4.0)  # the nodes are up (the demo waits 2 s before the SYNC)
+        nodes = assert_isolated(demo)
+        output, _ = demo.communicate(timeout=300)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+            demo.wait()
+    print(output)
+    print(f"demo in real time: {time.perf_counter() - started:.0f} s, {len(nodes)} node processes")
+    assert demo.returncode == 0, output[-3000:]
+    decoded = unwrapped(read_log(out / "bus.log"))
+    print(timing(decoded))
+    scenario = load_scenario(preset_path(DEMO_SCENARIO))
+    onsets = {f.agent: round(f.onset / PERIOD) for f in scenario.faults}
+    for gateway in (1, 2, 3):
+        history = verdicts(decoded, gateway)
+        assert history, f"no GW_Status_{gateway} frames in the bus log"
+        for agent, onset in onsets.items():
+            first = next((c for c, s in history if s[agent] == "FAULT"), None)
+            print(f"GW_Status_{gateway}: agent {agent} fault at cycle {onset}, FAULT at {first}")
+            assert first is not None, f"gateway {gateway} never reported agent {agent} FAULT"
+            assert onset <= first <= onset + 500, (gateway, agent, first)
+            early = [c for c, s in history if s[agent] == "FAULT" and c < onset]
+            assert not early, (
+                f"gateway {gateway}: agent {agent} FAULT before its onset: {early[:5]}"
+            )
+
+
+def test_one_process_per_node_stops_cleanly_on_sigterm(netns: None, tmp_path: Path) -> None:
+    """The mission's shape, one process per node (three ECU processes), stopped by SIGTERM
+    mid-run: every node is gone, the recordings and the bus log are complete."""
+    out = tmp_path / "rig"
+    demo = start_demo(out)
+    try:
+        time.sleep(8.0)  # 2 s start-up, then ~6 s of the loop
+        nodes = assert_isolated(demo)
+        assert len(nodes) == 7, nodes  # 3 gateways, 3 ECUs, the FCC
+        demo.send_signal(signal.SIGTERM)
+        output, _ = demo.communicate(timeout=60)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+            demo.wait()
+    print(output)
+    for pid in nodes:
+        assert not Path(f"/proc/{pid}").exists() or _zombie(pid), f"node {pid} still runs"
+    assert sorted(p.name for p in out.glob("gateway_*.rrd")) == [
+        f"gateway_{i}.rrd" for i in (1, 2, 3)
+    ]
+    decoded = unwrapped(read_log(out / "bus.log"))
+    sync = [c for _, name, c, _ in decoded if name == "FCC_Command"]
+    assert len(sync) > 3000, len(sync)  # the loop ran in real time until the signal
+    assert all(b == a + 1 for a, b in itertools.pairwise(sync)), "SYNCs missing from the log"
+    for gateway in (1, 2, 3):
+        history = verdicts(decoded, gateway)
+        assert history and all(s != "FAULT" for _, states in history for s in states.values()), (
+            f"gateway {gateway}: FAULT in a fault-free stretch"
+        )
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z"
+    except OSError:
+        return True
