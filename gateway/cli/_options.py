@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import socket
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
@@ -80,11 +82,42 @@ def open_bus(args: argparse.Namespace) -> can.BusABC:
     if args.bitrate:
         kwargs["bitrate"] = args.bitrate
     try:
-        return can.Bus(**kwargs)
+        bus = can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, NotImplementedError) as exc:
         raise ConfigError(
             f"cannot open the CAN bus {kwargs or '(python-can defaults)'}: {exc}"
         ) from exc
+    enlarge_receive_buffer(bus)
+    return bus
+
+
+RECEIVE_BUFFER = 4 * 1024 * 1024  # bytes asked for a node's socket (the kernel caps it)
+
+
+def enlarge_receive_buffer(bus: can.BusABC, size: int = RECEIVE_BUFFER) -> int | None:
+    """Ask for a large kernel receive buffer on a socket-based bus (socketcan, udp_multicast),
+    so that a node the scheduler holds back for a few milliseconds finds its frames queued
+    rather than dropped (the default, ~200 KiB, is ~150 frames: 35 ms of this bus). Returns
+    the size the kernel granted (it caps it at ``net.core.rmem_max``), None where the bus has no
+    socket."""
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, AttributeError, OSError, ValueError):
+        return None
+    if not isinstance(fd, int) or fd < 0:
+        return None
+    try:
+        sock = socket.socket(fileno=os.dup(fd))
+    except OSError:
+        return None
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+        granted: int = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    except OSError:
+        return None
+    finally:
+        sock.close()
+    return granted
 
 
 def open_log_and_bus(args: argparse.Namespace) -> tuple[BusLogWriter | None, can.BusABC]:

@@ -26,7 +26,7 @@ from gateway.fdi.telemetry import FaultEpisode
 from gateway.logs.buslog import BusLogWriter, open_log
 from gateway.model.system import SystemConfig
 from gateway.runtime.jitter import BusJitter, JitterCounts
-from gateway.runtime.node import GatewayNode, StatusObserver
+from gateway.runtime.node import GatewayNode, Shutdown, StatusObserver
 from gateway.runtime.rig import build_and_run
 from gateway.runtime.watch import TimingWatcher
 from gateway.sim.scenario import Scenario, Signals
@@ -41,6 +41,8 @@ from gateway.workflows import (
     hil_codec,
     hil_scenario,
 )
+
+WATCH_NAP = 0.001  # s the watcher sleeps when no frame is queued
 
 if TYPE_CHECKING:
     from gateway.cli._options import Subparsers
@@ -357,18 +359,30 @@ def _demo_processes(
         fcc_proc = procs[-1]
 
         def watch() -> None:
-            msg = bus.recv(timeout=0.1)
-            if msg is not None:
-                observer.on_message(msg)
-                watcher.on_message(msg)
-                if log is not None:
-                    log(msg)
+            # Every frame queued, then a nap: the receive timestamps are the kernel's, so
+            # taking the frames in batches costs no accuracy and saves the wake-ups.
+            msg = bus.recv(timeout=0.0)
+            if msg is None:
+                time.sleep(WATCH_NAP)
+                return
+            observer.on_message(msg)
+            watcher.on_message(msg)
+            if log is not None:
+                log(msg)
 
-        while fcc_proc.poll() is None:
-            watch()
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline and any(p.poll() is None for p in procs):
-            watch()
+        # SIGINT/SIGTERM stop the run: the nodes are then stopped the same way (each flushes
+        # its recording and log), and the summary covers what ran.
+        with Shutdown() as stop:
+            while fcc_proc.poll() is None and not stop.is_set():
+                watch()
+            deadline = time.monotonic() + 5
+            while (
+                not stop.is_set()
+                and time.monotonic() < deadline
+                and any(p.poll() is None for p in procs)
+            ):
+                watch()
+            interrupted = stop.is_set()
     finally:
         for p in procs:
             if p.poll() is None:
@@ -381,6 +395,8 @@ def _demo_processes(
         bus.shutdown()
         if log is not None:
             log.close()
+    if interrupted:
+        print("demo: stopped by a signal; the nodes were stopped and the summary covers what ran")
     failed = [(p.args, p.returncode) for p in procs if p.returncode not in (0, -15)]
     if failed:
         print(f"node processes failed: {failed}; logs in {logs}", file=sys.stderr)

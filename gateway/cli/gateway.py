@@ -32,6 +32,10 @@ from gateway.store.artifacts import load_designs, load_thresholds, save_timing, 
 from gateway.store.config import load_system
 from gateway.workflows import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, hil_codec
 
+# The gateway takes its frames in batches, every 0.3 frame periods (0.3 ms at 1 ms): a deadline
+# is 2 periods, and a wake-up per frame costs a small host more CPU than the gateway's work.
+NAP_PERIODS = 0.3
+
 if TYPE_CHECKING:
     from gateway.cli._options import Subparsers
 
@@ -75,6 +79,7 @@ def _do_gateway(args: argparse.Namespace) -> int:
                     idle_timeout=args.idle_timeout,
                     period=system.frame_period,
                     log=log,
+                    nap=NAP_PERIODS * system.frame_period,
                 )
     finally:
         node.close()  # flushes the recording and the log, also on SIGINT/SIGTERM

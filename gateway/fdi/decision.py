@@ -7,7 +7,6 @@ none of the last ``n`` did (hysteresis: between the two it keeps its state).
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,23 +52,31 @@ def alarms(exceed: NDArray[np.bool_], persistence: Persistence) -> NDArray[np.bo
 
 
 class AlarmLatch:
-    """Per-cycle version of :func:`alarms` for ``m`` components (what the gateway runs)."""
+    """Per-cycle version of :func:`alarms` for ``m`` components (what the gateway runs).
+
+    The last ``n`` cycles' exceedances are a ring of rows with a running count per component,
+    so a step costs O(m), not a sum over the window.
+    """
 
     def __init__(self, components: int, persistence: Persistence) -> None:
         self.persistence = persistence
-        self._history: deque[NDArray[np.bool_]] = deque(maxlen=persistence.n)
+        self._ring = np.zeros((persistence.n, components), dtype=np.int64)
+        self._next = 0
+        self._window = np.zeros(components, dtype=np.int64)
         self.state = np.zeros(components, dtype=bool)
 
     def reset(self, component: int) -> None:
         """Forget a component's history (after its source came back)."""
-        for past in self._history:
-            past[component] = False
+        self._ring[:, component] = 0
+        self._window[component] = 0
         self.state[component] = False
 
     def step(self, exceed: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        self._history.append(np.array(exceed, dtype=bool))
-        window = np.sum(np.stack(self._history), axis=0)
-        self.state = np.where(
-            window >= self.persistence.k, True, np.where(window == 0, False, self.state)
-        )
-        return self.state.copy()
+        row = self._ring[self._next]
+        self._window -= row
+        row[:] = exceed
+        self._window += row
+        self._next = (self._next + 1) % self.persistence.n
+        window = self._window
+        self.state = (window >= self.persistence.k) | ((window != 0) & self.state)
+        return np.array(self.state, dtype=bool)

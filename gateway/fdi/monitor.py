@@ -104,7 +104,7 @@ class _Pending:
     invalid: set[int] = field(default_factory=set)
 
 
-LATE_HISTORY = 32  # cycles back a late position frame still corrects the filter
+LATE_HISTORY = 8  # cycles back a late position frame still corrects the filter
 
 
 @dataclass
@@ -115,6 +115,7 @@ class _Step:
     positions: FloatArray  # (m,) NaN where missing or invalid
     u: FloatArray | None  # (1, m) the commands; None: not stepped
     invalid: frozenset[int]
+    available: NDArray[np.bool_]  # per component: stepped with its data
 
 
 class GatewayMonitor:
@@ -248,8 +249,8 @@ class GatewayMonitor:
             s.x = x.copy()
             if s.u is not None:
                 self.filter.x[0] = x
-                z, available = self._z(s.positions)
-                self.filter.step(np.nan_to_num(z)[None, :], s.u, available)
+                z, s.available = self._z(s.positions)
+                self.filter.step(np.where(np.isnan(z), 0.0, z)[None, :], s.u, s.available)
                 x = self.filter.x[0].copy()
         self.filter.x[0] = x
         for q2 in range(len(self.members)):
@@ -266,8 +267,8 @@ class GatewayMonitor:
     def _z(self, positions: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
         """``z_i`` from the positions that exist (NaN where a component lacks its own position
         or the neighbour's), and which components have both."""
-        z = np.nan_to_num(positions) @ self._z_map.T
         missing = np.isnan(positions)
+        z = np.where(missing, 0.0, positions) @ self._z_map.T
         z[missing[0] | missing] = np.nan
         z[0] = positions[0]
         return z, ~(missing[0] | missing)
@@ -354,11 +355,12 @@ class GatewayMonitor:
         if command_ok:
             assert p.command is not None
             u = np.array([[p.command[j] for j in self.members]])
-            r = self.filter.step(np.nan_to_num(z)[None, :], u, available)[0]
+            r = self.filter.step(np.where(np.isnan(z), 0.0, z)[None, :], u, available)[0]
         else:
             r = np.full(m, np.nan)  # no SYNC: the actuators did not step either
         x_next = self.filter.x[0]
-        self._history[cycle] = _Step(x, positions.copy(), u, frozenset(p.invalid))
+        stepped = available if u is not None else np.zeros(m, dtype=bool)
+        self._history[cycle] = _Step(x, positions.copy(), u, frozenset(p.invalid), stepped)
         self._history.pop(cycle - LATE_HISTORY, None)
         states: list[AgentState] = []
         exceed = np.zeros(m, dtype=bool)

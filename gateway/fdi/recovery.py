@@ -50,6 +50,7 @@ from gateway.synthesis.design import FilterDesign
 
 HORIZON = 20_000  # cycles: a block not within its headroom by then is evaluated anyway
 MIN_HEADROOM = 0.1  # of the half band, when the calibration left (almost) no margin
+POWERS = 256  # |A_q^k| kept for k below this (a gap after an older error decays it slowly)
 JOIN_FACTOR = 2.0  # the unknown state at a join: at most this times the largest |x| seen
 
 
@@ -63,6 +64,7 @@ class BlockBound:
     decay: FloatArray  # (horizon, n): tail maximum of |C_q A_q^k|
     coast: FloatArray  # |A_coast| of the block
     headroom: float
+    powers: FloatArray  # (POWERS, n, n): |A_q^k| for the short ages a gap usually comes after
 
     def cycles_to_fit(self, error: FloatArray, since: int = 0) -> int:
         """Cycles after ``since`` until the transient of ``error`` fits the headroom."""
@@ -83,7 +85,18 @@ class BlockBound:
         """Bound of an error ``error`` after ``cycles`` cycles with data: ``|A_q^k| |e|``."""
         if cycles >= self.decay.shape[0]:
             return np.zeros_like(error)  # below 1e-12 of its peak: gone
+        if cycles < self.powers.shape[0]:
+            return np.asarray(self.powers[cycles] @ error)
         return np.asarray(np.abs(np.linalg.matrix_power(self.a, cycles)) @ error)
+
+
+def _abs_powers(a: FloatArray, count: int) -> FloatArray:
+    powers = np.empty((count, *a.shape))
+    p = np.eye(a.shape[0])
+    for k in range(count):
+        powers[k] = np.abs(p)
+        p = p @ a
+    return powers
 
 
 def block_bounds(design: FilterDesign, thresholds: GatewayThresholds) -> tuple[BlockBound, ...]:
@@ -117,6 +130,7 @@ def block_bounds(design: FilterDesign, thresholds: GatewayThresholds) -> tuple[B
                 a=a,
                 decay=np.ascontiguousarray(decay),
                 coast=np.abs(design.A_coast[s, s]),
+                powers=_abs_powers(a, min(POWERS, k)),
                 headroom=float(max(margin[q], MIN_HEADROOM * half[q])),
             )
         )
@@ -143,6 +157,9 @@ class Recovery:
         self.nu_max = np.zeros(n)
         self.dx_max = np.zeros(n)
         self.nu_join = np.zeros(n)  # the same while joining: for a gap during the join only
+        self._block_of_state = np.zeros(n, dtype=np.int64)
+        for q, b in enumerate(self.blocks):
+            self._block_of_state[b.states] = q
         self.dx_join = np.zeros(n)
         m = len(self.blocks)
         self.error = [np.zeros(b.states.stop - b.states.start) for b in self.blocks]
@@ -173,13 +190,14 @@ class Recovery:
             return
         nu = np.abs(x_next - (x @ self._a_coast_t + u @ self._b_u_t))
         dx = np.abs(x_next - x)
-        for q in np.flatnonzero(healthy | joining):
-            s = self.blocks[q].states
-            nu_max, dx_max = (
-                (self.nu_join, self.dx_join) if joining[q] else (self.nu_max, self.dx_max)
-            )
-            np.maximum(nu_max[s], nu[s], out=nu_max[s])
-            np.maximum(dx_max[s], dx[s], out=dx_max[s])
+        for learn, nu_max, dx_max in (
+            (healthy & ~joining, self.nu_max, self.dx_max),
+            (joining, self.nu_join, self.dx_join),
+        ):
+            if learn.any():
+                states = learn[self._block_of_state]
+                np.maximum(nu_max, np.where(states, nu, 0.0), out=nu_max)
+                np.maximum(dx_max, np.where(states, dx, 0.0), out=dx_max)
 
     def start_at_rest(self) -> None:
         """Every position of the gateway's first cycle is exactly 0, as before the plants' first
@@ -191,7 +209,8 @@ class Recovery:
         b = self.blocks[q]
         if self.gap[q] == 0:
             self._before_gap[q] = (self.error[q].copy(), int(self.age[q]), int(self.join_age[q]))
-            self.error[q] = b.decayed(self.error[q], int(self.age[q]))
+            if self.error[q].any():
+                self.error[q] = b.decayed(self.error[q], int(self.age[q]))
         self.gap[q] += 1
         s = b.states
         nu_max, dx_max = (
@@ -240,6 +259,8 @@ class Recovery:
         self.join_age[q] += 1
         b = self.blocks[q]
         if not self.joining[q]:
+            if age >= b.decay.shape[0] and self.error[q].any():
+                self.error[q][:] = 0.0  # decayed below 1e-12 of its peak: gone
             return bool(age >= self.wait[q])
         if join_age < self.floor:
             return False

@@ -32,6 +32,7 @@ class ActuatorPlant:
         # Row-vector form for batches: x (runs, n) -> x @ A.T.
         self._a_t = np.ascontiguousarray(d.A.T)
         self._b = np.ascontiguousarray(np.hstack([d.B_u, d.B_d, d.B_f]).T)
+        self._c = np.ascontiguousarray(d.C[0])
 
     def step(
         self,
@@ -44,10 +45,15 @@ class ActuatorPlant:
 
         Runs where ``jam`` is true keep their state (lock-in-place).
         """
-        y = np.asarray(self.x @ self.discrete.C[0], dtype=np.float64)
-        inputs = np.stack([u, d, f], axis=-1)
-        x_next = self.x @ self._a_t + inputs @ self._b
-        if jam is not None and bool(np.any(jam)):
+        y = np.asarray(self.x @ self._c, dtype=np.float64)
+        b_u, b_d, b_f = self._b
+        # Three rank-one products, not a stacked (runs, 3) input: the ECU steps one run per
+        # cycle, where building that array cost more than the products.
+        x_next = self.x @ self._a_t
+        x_next += np.multiply.outer(u, b_u)
+        x_next += np.multiply.outer(d, b_d)
+        x_next += np.multiply.outer(f, b_f)
+        if jam is not None and np.asarray(jam).any():
             x_next = np.where(np.asarray(jam)[:, None], self.x, x_next)
         self.x = x_next
         return y

@@ -399,7 +399,7 @@ class Shutdown:
             signal.signal(sig, handler)  # type: ignore[arg-type]
 
 
-SPIN = 0.0002  # s before each SYNC deadline that the FCC polls the clock instead of sleeping
+SPIN = 0.0  # s before each SYNC deadline that the FCC polls the clock instead of sleeping
 
 
 @dataclass
@@ -433,8 +433,9 @@ def run_fcc(
 ) -> int:
     """Send the SYNC of cycle ``k`` at ``start + k period`` (absolute deadlines: no drift).
 
-    It sleeps until ``spin`` before each deadline, then polls the clock, so the SYNC leaves
-    within microseconds of it rather than a scheduler tick late. After a stall it sends the
+    It sleeps until ``spin`` before each deadline, then polls the clock (0 by default: at
+    ``SCHED_FIFO`` the kernel wakes it within tens of microseconds, and a 0.2 ms spin cost 20 % of
+    a core that the gateways of a 2-core host need, ``docs/timing.md``). After a stall it sends the
     missed SYNCs back to back: every ECU steps on every cycle, so the plants stay in step with
     the scenario and no gateway has to guess what a missing SYNC did (``schedule`` counts them).
     """
@@ -447,7 +448,7 @@ def run_fcc(
         target = start + k * period
         delay = target - time.perf_counter() - spin
         if delay > 0:
-            stop.wait(delay)
+            time.sleep(delay)  # not stop.wait: its condition variable wakes later
         while time.perf_counter() < target:
             pass
         lateness = time.perf_counter() - target
@@ -467,6 +468,7 @@ def run_node(
     idle_timeout: float | None = None,
     period: float = 0.001,
     log: FrameLog | None = None,
+    nap: float = 0.0,
 ) -> None:
     """Answer frames until ``stop`` is set, or ``idle_timeout`` s after the node's last frame of
     interest (the SYNC and positions; other gateways' status frames do not keep it alive, and it
@@ -476,10 +478,14 @@ def run_node(
     without one and it reports every agent COMM_LOST each 10 periods until the FCC is back.
     ``log`` is given every frame received and every frame sent, so the node's own log holds
     its inputs and its outputs.
+
+    ``nap`` > 0: when no frame is queued, sleep that long and then take every frame that came
+    meanwhile, instead of waking up for each frame as it arrives. On a small host that saves
+    the CPU of thousands of wake-ups a second, at the cost of up to ``nap`` of delay.
     """
     timing = WatchdogTiming.for_period(period)
     while not stop.is_set():
-        msg = bus.recv(timeout=timing.poll)
+        msg = bus.recv(timeout=0.0 if nap > 0 else timing.poll)
         now = time.monotonic()
         if isinstance(node, GatewayNode):
             for out in node.on_idle(now, timing.sync_timeout, timing.status_interval):
@@ -488,6 +494,8 @@ def run_node(
             last = node.last_activity
             if idle_timeout is not None and last is not None and now - last > idle_timeout:
                 return
+            if nap > 0:
+                time.sleep(nap)
             continue
         if log is not None:
             log(msg)

@@ -112,13 +112,17 @@ def record_simulation(
     return path
 
 
+SLOW_EVERY = 10  # cycles between two rows of the slowly changing entities (the status period)
+
+
 class GatewayRecorder:
     """Live recording of one gateway: buffered per cycle, sent as columns every ``batch``.
 
     Entities (under ``/agent_<i>``): ``positions``, ``z``, ``residual``, ``threshold_upper``,
     ``threshold_lower``, ``state`` (verdict codes, see the DBC), ``health/<source>`` (frames
     received, missing, late, invalid) and ``bad_frames``; timelines ``cycle`` and
-    ``bus_time`` (the SYNC frame's bus timestamp).
+    ``bus_time`` (the SYNC frame's bus timestamp). Thresholds, health and bad frames are
+    sampled every ``SLOW_EVERY`` cycles (they change slowly), the rest every cycle.
 
     Timing figures (:meth:`add_timing`, every 1000 cycles and at the end; their own panel)
     under ``/timing/agent_<i>``: ``sync_to_position/agent_<j>`` (p50, p99, max in ms),
@@ -158,6 +162,10 @@ class GatewayRecorder:
         self._rows: dict[str, list[FloatArray]] = {}
         self._cycles: list[int] = []
         self._times: list[float] = []
+        # Thresholds, health counters and bad frames change slowly: every SLOW_EVERY cycles.
+        self._slow: dict[str, list[FloatArray]] = {}
+        self._slow_cycles: list[int] = []
+        self._slow_times: list[float] = []
         self.samples = 0
         base = f"/agent_{agent_id}"
         names = [f"agent {j}" for j in self.members]
@@ -178,14 +186,18 @@ class GatewayRecorder:
         row.setdefault("z", []).append(report.z)
         row.setdefault("positions", []).append(report.positions)
         row.setdefault("state", []).append(np.array([float(s) for s in report.states]))
-        row.setdefault("threshold_upper", []).append(self.upper)
-        row.setdefault("threshold_lower", []).append(self.lower)
-        for source, h in monitor.health.items():
-            name = "command" if source == 0 else f"agent_{source}"
-            row.setdefault(f"health/{name}", []).append(
-                np.array([h.received, h.missing, h.late, h.invalid + h.counter_jumps], float)
-            )
-        row.setdefault("bad_frames", []).append(np.array([float(counters.bad_total())]))
+        if report.cycle % SLOW_EVERY == 0:
+            self._slow_cycles.append(report.cycle)
+            self._slow_times.append(report.timestamp)
+            slow = self._slow
+            slow.setdefault("threshold_upper", []).append(self.upper)
+            slow.setdefault("threshold_lower", []).append(self.lower)
+            for source, h in monitor.health.items():
+                name = "command" if source == 0 else f"agent_{source}"
+                slow.setdefault(f"health/{name}", []).append(
+                    np.array([h.received, h.missing, h.late, h.invalid + h.counter_jumps], float)
+                )
+            slow.setdefault("bad_frames", []).append(np.array([float(counters.bad_total())]))
         self.samples += 1
         if len(self._cycles) >= self.batch:
             self.flush()
@@ -221,12 +233,20 @@ class GatewayRecorder:
             )
 
     def flush(self) -> None:
-        if not self._cycles:
+        self._send(self._cycles, self._times, self._rows)
+        self._send(self._slow_cycles, self._slow_times, self._slow)
+        self._rows, self._cycles, self._times = {}, [], []
+        self._slow, self._slow_cycles, self._slow_times = {}, [], []
+
+    def _send(
+        self, cycles_: list[int], times_: list[float], rows_: dict[str, list[FloatArray]]
+    ) -> None:
+        if not cycles_:
             return
-        cycles = np.array(self._cycles, dtype=np.int64)
-        times = np.array(self._times, dtype=np.float64)
+        cycles = np.array(cycles_, dtype=np.int64)
+        times = np.array(times_, dtype=np.float64)
         times = np.where(np.isfinite(times), times, 0.0)
-        for entity, rows in self._rows.items():
+        for entity, rows in rows_.items():
             rr.send_columns(
                 f"/agent_{self.agent}/{entity}",
                 indexes=[
@@ -238,9 +258,6 @@ class GatewayRecorder:
                 ),
                 recording=self.rec,
             )
-        self._rows = {}
-        self._cycles = []
-        self._times = []
 
     def close(self) -> None:
         self.flush()
