@@ -336,4 +336,5 @@ def test_paper_scenario_with_jitter_is_detected_and_isolated_like_the_clean_run(
                 f"gateway {i}, agent {j}: {row.false_alarms} false alarms,"
                 f" {early} FAULT cycles before the onset"
             )
+    print("\n".join(lines))
     assert not failures, "\n".join([*failures, *lines])
