@@ -20,7 +20,10 @@ import can
 from gateway.errors import ConfigError
 from gateway.fdi.monitor import MonitorConfig
 from gateway.logs.buslog import FORMATS, BusLogWriter, open_log
+from gateway.runtime.node import GatewayNode, Shutdown, run_node
+from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.workflows import DEMO_SCENARIO
+from sim_ecus.nodes import EcuGroup, EcuNode
 
 if TYPE_CHECKING:
     Subparsers: TypeAlias = argparse._SubParsersAction[argparse.ArgumentParser]
@@ -152,7 +155,7 @@ def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -
     )
     g.add_argument(
         "--deadline-ms",
-        type=float,
+        type=_positive_ms,
         default=None,
         help="... and within this many ms of its SYNC, on the frames' timestamps"
         " (default: deadline-cycles frame periods)",
@@ -166,11 +169,29 @@ def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -
     )
 
 
+def _positive_ms(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number of ms > 0, got {text!r}")
+    return value
+
+
+def _priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"expected an integer 1..99, got {text!r}")
+    return value
+
+
 def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConfig:
     """The :class:`MonitorConfig` of the options of :func:`add_monitor_arguments`."""
     ms = args.deadline_ms
-    if ms is not None and not (math.isfinite(ms) and ms > 0):
-        raise ConfigError(f"--deadline-ms: expected a number of ms > 0, got {ms}")
     seconds = ms / 1e3 if ms is not None else args.deadline_cycles * frame_period
     return MonitorConfig(args.deadline_cycles, args.warmup_cycles, seconds)
 
@@ -178,9 +199,35 @@ def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConf
 def add_realtime_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rt-priority",
-        type=int,
+        type=_priority,
         default=None,
         metavar="1..99",
         help="run the loop at SCHED_FIFO with this priority (needs CAP_SYS_NICE; the log says"
         " when it was refused); the garbage collector is paused inside the loop either way",
     )
+
+
+def serve(
+    name: str,
+    bus: can.BusABC,
+    node: EcuNode | EcuGroup | GatewayNode,
+    args: argparse.Namespace,
+    frame_period: float,
+    log: BusLogWriter | None,
+    nap: float = 0.0,
+) -> None:
+    """Run one node's loop until a signal or its idle timeout: real-time scheduling as asked
+    (``--rt-priority``, said on stderr), the collector paused, SIGINT/SIGTERM a clean stop."""
+    with Shutdown() as stop:
+        print(f"{name}: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
+        print(f"{name}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+        with no_gc_pauses():
+            run_node(
+                bus,
+                node,
+                stop,
+                idle_timeout=args.idle_timeout,
+                period=frame_period,
+                log=log,
+                nap=nap,
+            )

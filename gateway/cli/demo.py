@@ -192,6 +192,12 @@ def _print_summary(
 
 def _do_demo(args: argparse.Namespace) -> int:
     jitter = _bus_jitter(args)
+    embedded = args.interface is None and args.channel is None
+    if embedded and (args.group_ecus or args.rt_priority is not None):
+        args.usage_error(
+            "--group-ecus/--rt-priority: expected --interface/--channel (one process per node);"
+            " the embedded bus runs every node in this process"
+        )
     system = load_system(args.config)
     hil_codec(system)
     scenario_path = args.scenario or preset_path(DEMO_SCENARIO)

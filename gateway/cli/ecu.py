@@ -14,10 +14,9 @@ from gateway.cli._options import (
     add_realtime_argument,
     close_log,
     open_log_and_bus,
+    serve,
 )
 from gateway.errors import ConfigError
-from gateway.runtime.node import Shutdown, run_node
-from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.store.config import load_system
 from gateway.workflows import hil_codec, hil_scenario
 from sim_ecus.nodes import EcuGroup, FccNode, ecu_for
@@ -51,18 +50,7 @@ def _do_ecu(args: argparse.Namespace) -> int:
     name = "ecu " + " ".join(str(a) for a in agents)
     log, bus = open_log_and_bus(args)
     try:
-        with Shutdown() as stop:
-            print(f"{name}: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
-            print(f"{name}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
-            with no_gc_pauses():
-                run_node(
-                    bus,
-                    node,
-                    stop,
-                    idle_timeout=args.idle_timeout,
-                    period=system.frame_period,
-                    log=log,
-                )
+        serve(name, bus, node, args, system.frame_period, log)
     finally:
         bus.shutdown()
         close_log(log, name)

@@ -21,12 +21,12 @@ from gateway.cli._options import (
     close_log,
     monitor_config,
     open_log_and_bus,
+    serve,
 )
 from gateway.cli._output import timing_lines
 from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
-from gateway.runtime.node import GatewayNode, Shutdown, run_node
-from gateway.runtime.realtime import no_gc_pauses, set_realtime
+from gateway.runtime.node import GatewayNode
 from gateway.runtime.rig import make_gateway_node
 from gateway.store.artifacts import load_designs, load_thresholds, save_timing, timing_path
 from gateway.store.config import load_system
@@ -67,20 +67,10 @@ def _do_gateway(args: argparse.Namespace) -> int:
         node.close()
         raise
     try:
-        with Shutdown() as stop:
-            name = f"gateway {args.agent}"
-            print(f"{name}: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
-            print(f"{name}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
-            with no_gc_pauses():
-                run_node(
-                    bus,
-                    node,
-                    stop,
-                    idle_timeout=args.idle_timeout,
-                    period=system.frame_period,
-                    log=log,
-                    nap=NAP_PERIODS * system.frame_period,
-                )
+        name = f"gateway {args.agent}"
+        serve(
+            name, bus, node, args, system.frame_period, log, nap=NAP_PERIODS * system.frame_period
+        )
     finally:
         node.close()  # flushes the recording and the log, also on SIGINT/SIGTERM
         bus.shutdown()

@@ -181,3 +181,66 @@ def test_demo_help_explains_the_jitter_options(capsys: pytest.CaptureFixture[str
     assert "--jitter FRACTION:MAX_CYCLES" in out and "e.g. 0.05:5" in out
     assert "--drop FRACTION" in out and "--jitter-seed N" in out and "(default 2022)" in out
     assert "embedded bus only: not with --interface/--channel" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["demo", "--rt-priority", "1"],
+            "argument --rt-priority: expected an integer 2..99, got '1'",
+        ),
+        (
+            ["demo", "--rt-priority", "x"],
+            "argument --rt-priority: expected an integer 2..99, got 'x'",
+        ),
+        (["demo", "--group-ecus"], "--group-ecus/--rt-priority: expected --interface/--channel"),
+        (
+            ["demo", "--rt-priority", "50"],
+            "--group-ecus/--rt-priority: expected --interface/--channel",
+        ),
+    ],
+)
+def test_demo_refuses_bad_real_time_options(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["ecu", "--agent", "1", "1"],
+            "--agent: expected distinct agents of [1, 2, 3], got [1, 1]",
+        ),
+        (
+            ["ecu", "--agent", "1", "7"],
+            "--agent: expected distinct agents of [1, 2, 3], got [1, 7]",
+        ),
+        (
+            ["gateway", "--agent", "1", "--deadline-ms", "0"],
+            "argument --deadline-ms: expected a number of ms > 0, got '0'",
+        ),
+        (
+            ["gateway", "--agent", "1", "--deadline-ms", "nan"],
+            "argument --deadline-ms: expected a number of ms > 0, got 'nan'",
+        ),
+        (
+            ["gateway", "--agent", "1", "--rt-priority", "100"],
+            "argument --rt-priority: expected an integer 1..99, got '100'",
+        ),
+    ],
+)
+def test_nodes_refuse_bad_options_with_what_was_expected(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    try:
+        code = main([*argv, "--interface", "virtual", "--channel", "bad-options"])
+    except SystemExit as exc:  # refused by the option's own parser
+        code = exc.code  # type: ignore[assignment]
+    assert code == 2
+    assert message in capsys.readouterr().err
