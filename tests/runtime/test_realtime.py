@@ -141,11 +141,14 @@ def read_log(path: Path) -> list[tuple[float, int, bytes]]:
 
 
 def unwrapped(frames: list[tuple[float, int, bytes]]) -> list[tuple[float, str, int, dict]]:
-    """``(time, message name, cycle, signals)`` of every frame the DBC knows, its cycle counter
-    unwrapped against the latest SYNC in the log (SYNCs come every millisecond, so each is
-    within half the counter's range of the one before)."""
+    """``(time, message name, cycle, signals)`` of every frame the DBC knows, its 12-bit cycle
+    counter unwrapped against the previous frame of the same message (the first of each
+    against the latest SYNC). Each message comes in cycle order at most a few cycles after the
+    one before, even from a gateway that runs seconds behind the bus, which the latest SYNC
+    could not unwrap beyond 2,048 cycles."""
     modulo = 4096
-    latest: int | None = None
+    latest_sync: int | None = None
+    last: dict[str, int] = {}
     out = []
     for t, fid, data in frames:
         try:
@@ -154,12 +157,14 @@ def unwrapped(frames: list[tuple[float, int, bytes]]) -> list[tuple[float, str, 
             continue
         signals = message.decode(data, decode_choices=False)
         counter = int(signals["Cycle"])
-        if latest is None:
+        reference = last.get(message.name, latest_sync)
+        if reference is None:
             cycle = counter
         else:
-            cycle = latest + (counter - latest + modulo // 2) % modulo - modulo // 2
+            cycle = reference + (counter - reference + modulo // 2) % modulo - modulo // 2
+        last[message.name] = max(cycle, last.get(message.name, cycle))
         if message.name == "FCC_Command":
-            latest = cycle if latest is None else max(latest, cycle)
+            latest_sync = last[message.name]
         out.append((t, message.name, cycle, signals))
     return out
 
@@ -189,6 +194,14 @@ def timing(decoded: list[tuple[float, str, int, dict]]) -> str:
             f"ECU {agent}: {lat.size} positions, SYNC-to-position p50 {np.median(lat) * 1e3:.2f}"
             f" ms, p99 {np.quantile(lat, 0.99) * 1e3:.2f} ms, max {lat.max() * 1e3:.2f} ms,"
             f" later than 5 ms {np.mean(lat > 0.005):.3%}"
+        )
+    for gateway in (1, 2, 3):
+        name = f"GW_Status_{gateway}"
+        lag = np.array([t - sync[c] for t, n, c, _ in decoded if n == name and c in sync])
+        lines.append(
+            f"GW_Status_{gateway}: {lag.size} frames, on the bus after their cycle's SYNC: p50"
+            f" {np.median(lag) * 1e3:.2f} ms, p99 {np.quantile(lag, 0.99) * 1e3:.1f} ms, max"
+            f" {lag.max() * 1e3:.0f} ms"
         )
     times = np.array([sync[c] for c in sorted(sync)])
     period = np.diff(times)
