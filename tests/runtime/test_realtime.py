@@ -258,7 +258,7 @@ def test_one_process_per_node_stops_cleanly_on_sigterm(
     demo = start_demo(out, artifacts)
     try:
         nodes = assert_isolated(demo, 7)  # 3 gateways, 3 ECUs, the FCC
-        time.sleep(6.0)  # ~6 s of the loop
+        time.sleep(10.0)  # the FCC's start-up, then several seconds of the loop
         demo.send_signal(signal.SIGTERM)
         output, _ = demo.communicate(timeout=60)
     finally:
