@@ -39,6 +39,11 @@ PERIOD = 0.08
 # with other work. A shorter deadline turns that scheduling jitter into COMM_LOST.
 DEADLINE_CYCLES = 16
 WARMUP_CYCLES = 25
+# The loop's nodes run at SCHED_FIFO (the VM's root may), the FCC above the ECUs above the
+# gateways, as on a rig: a node that starts meanwhile (the restarted ECU takes minutes to start
+# on the VM's two emulated CPUs) then cannot starve them. Without it, CI once saw gateway 1
+# report its own agent COMM_LOST while ecu_2 was starting.
+FCC_PRIORITY, ECU_PRIORITY, GATEWAY_PRIORITY = 50, 49, 48
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID", 7: "-"}
 HOW = (
     "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
@@ -140,7 +145,11 @@ class Rig:
         deadline = time.monotonic() + timeout
         for name, proc in self.procs.items():
             while name not in self.listening:
-                if "listening on" in self.err(name):
+                said = self.err(name)
+                if "listening on" in said:
+                    # As root (the VM) the loop's priority must have been granted.
+                    if os.geteuid() == 0:
+                        assert "SCHED_FIFO priority" in said, f"{name}: {said[-500:]}"
                     self.listening.add(name)
                     break
                 if proc.poll() is not None:
@@ -179,6 +188,8 @@ class Rig:
                 "vcan",
                 "--idle-timeout",
                 "5",
+                "--rt-priority",
+                str(GATEWAY_PRIORITY),
             ],
         )
 
@@ -197,6 +208,8 @@ class Rig:
                 *(["--resume"] if resume else []),
                 "--idle-timeout",
                 "5",
+                "--rt-priority",
+                str(ECU_PRIORITY),
             ],
         )
 
@@ -251,6 +264,8 @@ class Rig:
                 *self._bus(),
                 "--scenario",
                 str(self.scenario),
+                "--rt-priority",
+                str(FCC_PRIORITY),
             ],
             stdout=(self.workdir / "fcc.out").open("w"),
             stderr=subprocess.STDOUT,
@@ -404,9 +419,11 @@ def sync_cycles(frames: list[tuple[float, int, bytes]]) -> list[int]:
 
 
 def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig) -> None:
-    # 240 s is a ceiling: the test stops the FCC (SIGTERM) once every gateway has reported the
-    # restarted ECU OK again. A restarted node takes about a minute to start in the VM.
-    rig.scenario.write_text("name: vcan-kill\nduration: 240.0\nseed: 22\n")
+    # 600 s is a ceiling: the test stops the FCC (SIGTERM) once every gateway has reported the
+    # restarted ECU OK again. A node started while the loop runs took 221 s and 252 s to listen
+    # in the VM (CI, 2 emulated CPUs shared with the seven running nodes); with 240 s the loop
+    # once ended before it was back.
+    rig.scenario.write_text("name: vcan-kill\nduration: 600.0\nseed: 22\n")
     fcc = rig.start_loop()
     kill_cycle = 100  # 8 s into the loop
     rig.wait_bus(lambda new: max(sync_cycles(new), default=-1) >= kill_cycle, "cycle 100", 300)
