@@ -146,6 +146,8 @@ class GatewayMonitor:
         self.filter = ResidualFilter(design, runs=1)
         self.upper = thresholds.upper
         self.lower = thresholds.lower
+        self._upper = thresholds.upper.tolist()  # Python floats: cheaper for 3 comparisons
+        self._lower = thresholds.lower.tolist()
         self.latch = AlarmLatch(len(self.members), persistence)
         m = len(self.members)
         self._z_map = np.zeros((m, m))
@@ -158,6 +160,8 @@ class GatewayMonitor:
         self._latest = -np.inf  # the latest timestamp of a frame (the seconds deadline's clock)
         self.recovery = Recovery(design, thresholds, self.config.warmup_cycles)
         self._was_available = np.zeros(m, dtype=bool)
+        self._all_available = np.ones(m, dtype=bool)
+        self._all_available.flags.writeable = False  # shared by the steady cycles' history
         self._history: dict[int, _Step] = {}
         self._gap = np.full((m, 2), -1, dtype=np.int64)  # per component: its last gap's cycles
         self.late_used = 0  # late position frames that corrected the filter afterwards
@@ -256,10 +260,7 @@ class GatewayMonitor:
         for q2 in range(len(self.members)):
             start, end = self._gap[q2]
             if 0 <= start < end and all(
-                k in self._history
-                and self._z(self._history[k].positions)[1][q2]
-                and self._history[k].u is not None
-                for k in range(start, end)
+                k in self._history and self._history[k].available[q2] for k in range(start, end)
             ):
                 self.recovery.repair(q2, self._next - start)
                 self._gap[q2] = -1
@@ -320,7 +321,38 @@ class GatewayMonitor:
             self._next += 1
         return reports
 
+    def _steady(self, p: _Pending) -> bool:
+        """The common cycle: every frame in and valid, and every block evaluated as before."""
+        return (
+            p.command is not None
+            and not p.invalid
+            and len(p.positions) == len(self.members)
+            and self.processed > 0
+            and bool(self._was_available.all())
+            and self.recovery.evaluating()
+        )
+
+    def _process_steady(self, cycle: int, p: _Pending) -> CycleReport:
+        """:meth:`_process` for a :meth:`_steady` cycle, with the same result and less work."""
+        assert p.command is not None
+        positions = np.array([p.positions[j] for j in self.members])
+        z = positions @ self._z_map.T
+        x = self.filter.x[0].copy()
+        u = np.array([[p.command[j] for j in self.members]])
+        r = self.filter.step(z[None, :], u)[0]
+        self._history[cycle] = _Step(x, positions, u, frozenset(), self._all_available)
+        self._history.pop(cycle - LATE_HISTORY, None)
+        bands = zip(r.tolist(), self._upper, self._lower, strict=True)
+        exceed = np.array([v > up or v < lo for v, up, lo in bands])
+        alarm = self.latch.step(exceed)
+        self.recovery.observe(x, self.filter.x[0], u[0], ~exceed & ~alarm, self._all_available)
+        self.recovery.evaluated()
+        states = [AgentState.FAULT if a else AgentState.OK for a in alarm.tolist()]
+        return self._report(cycle, p.timestamp, positions, z, r, states, [])
+
     def _process(self, cycle: int, p: _Pending) -> CycleReport:
+        if self._steady(p):
+            return self._process_steady(cycle, p)
         m = len(self.members)
         events: list[str] = []
         command_ok = p.command is not None and COMMAND not in p.invalid
@@ -398,20 +430,37 @@ class GatewayMonitor:
         states = [
             AgentState.FAULT if (evaluated[q] and alarm[q]) else s for q, s in enumerate(states)
         ]
-        changed = tuple(states) != self._states
-        for q, (old, new) in enumerate(zip(self._states, states, strict=True)):
-            if old != new and (new is AgentState.FAULT or old is AgentState.FAULT):
-                events.append(f"agent {self.members[q]}: {old.name} -> {new.name} (cycle {cycle})")
-        self._states = tuple(states)
+        return self._report(cycle, p.timestamp, positions, z, r, states, events)
+
+    def _report(
+        self,
+        cycle: int,
+        timestamp: float,
+        positions: FloatArray,
+        z: FloatArray,
+        r: FloatArray,
+        states: list[AgentState],
+        events: list[str],
+    ) -> CycleReport:
+        """The cycle's verdicts become the monitor's; a change to or from FAULT is an event."""
+        new_states = tuple(states)
+        changed = new_states != self._states
+        if changed:
+            for q, (old, new) in enumerate(zip(self._states, new_states, strict=True)):
+                if old != new and (new is AgentState.FAULT or old is AgentState.FAULT):
+                    events.append(
+                        f"agent {self.members[q]}: {old.name} -> {new.name} (cycle {cycle})"
+                    )
+        self._states = new_states
         self.processed += 1
         return CycleReport(
             cycle=cycle,
             counter=self.counters.cycle.wrap(cycle),
-            timestamp=p.timestamp,
+            timestamp=timestamp,
             positions=positions,
             z=z,
             residual=r,
-            states=self._states,
+            states=new_states,
             changed=changed,
             events=tuple(events),
         )

@@ -190,6 +190,10 @@ class Recovery:
             return
         nu = np.abs(x_next - (x @ self._a_coast_t + u @ self._b_u_t))
         dx = np.abs(x_next - x)
+        if healthy.all() and not joining.any():  # the common cycle: every block learns
+            np.maximum(self.nu_max, nu, out=self.nu_max)
+            np.maximum(self.dx_max, dx, out=self.dx_max)
+            return
         for learn, nu_max, dx_max in (
             (healthy & ~joining, self.nu_max, self.dx_max),
             (joining, self.nu_join, self.dx_join),
@@ -251,6 +255,18 @@ class Recovery:
         if self.at_rest[q]:
             return np.zeros(self.blocks[q].states.stop - self.blocks[q].states.start)
         return JOIN_FACTOR * self.x_max[self.blocks[q].states]
+
+    def evaluating(self) -> bool:
+        """Would :meth:`ready` say True for every component now (none joining, none waiting)?"""
+        return not self.joining.any() and bool((self.age >= self.wait).all())
+
+    def evaluated(self) -> None:
+        """:meth:`ready` for every component, when :meth:`evaluating` said so."""
+        for q, b in enumerate(self.blocks):
+            if self.age[q] >= b.decay.shape[0] and self.error[q].any():
+                self.error[q][:] = 0.0  # decayed below 1e-12 of its peak: gone
+        self.age += 1
+        self.join_age += 1
 
     def ready(self, q: int) -> bool:
         """One more available cycle of ``q``: may it be evaluated in this one?"""

@@ -197,3 +197,46 @@ def test_the_bound_holds_for_the_coasted_filter(
             f"gap {gap}: wait {wait} cycles, largest deviation {diff.max():.2e}"
             f" (bound {bound.max():.2e})"
         )
+
+
+def test_the_steady_cycle_path_decides_as_the_general_one(
+    designs: dict[int, FilterDesign], thresholds: Thresholds, run: Run
+) -> None:
+    """The monitor's shortcut for a cycle with every frame in (``_process_steady``) gives the
+    reports of its general path, bit for bit: through the start-up, gaps, a lost SYNC, a late
+    frame and a step fault that raises FAULT, and leaves it."""
+    faulty = copy.deepcopy(run)
+    column = run.agent_ids.index(3)
+    faulty.y[3_000:3_400, column] += 0.05  # a sensor step on agent 3 for 400 cycles
+    lost = {2: range(1_000, 1_003), 0: range(2_000, 2_001), 3: range(4_000, 4_300)}
+    for gateway in run.agent_ids:
+        fast, general = monitor(designs, thresholds, gateway), monitor(designs, thresholds, gateway)
+        general._steady = lambda p: False  # type: ignore[method-assign]
+        a = feed(fast, faulty, range(1_005), lost)
+        b = feed(general, faulty, range(1_005), lost)
+        y = float(faulty.y[1_001, faulty.agent_ids.index(2)])
+        for m in (fast, general):  # the frame of agent 2 for cycle 1001 comes 4 cycles late
+            m.on_position(2, 1_001, 1_001 % 16, y, 1.004)
+        assert fast.late_used == general.late_used == (2 in fast.members)
+        a += feed(fast, faulty, range(1_005, 6_000), lost)
+        b += feed(general, faulty, range(1_005, 6_000), lost)
+        assert len(a) == len(b) == 6_000, gateway
+        q = fast.members.index(3)
+        assert any(r.states[q] is AgentState.FAULT for r in a if r.cycle < 3_500), gateway
+        events = [e for r in a for e in r.events if e.startswith("agent 3: FAULT ->")]
+        assert events, gateway  # and leaves it again (OK, or COMM_LOST in the gap)
+        for ra, rb in zip(a, b, strict=True):
+            assert (ra.cycle, ra.states, ra.changed, ra.events) == (
+                rb.cycle,
+                rb.states,
+                rb.changed,
+                rb.events,
+            )
+            for x, y in ((ra.residual, rb.residual), (ra.z, rb.z), (ra.positions, rb.positions)):
+                assert np.array_equal(x, y, equal_nan=True), (gateway, ra.cycle)
+        # ... and leaves the same state behind (what later gaps are judged with).
+        rf, rg = fast.recovery, general.recovery
+        for name in ("x_max", "nu_max", "dx_max", "nu_join", "dx_join", "age", "join_age"):
+            assert np.array_equal(getattr(rf, name), getattr(rg, name)), (gateway, name)
+        assert all(np.array_equal(e, f) for e, f in zip(rf.error, rg.error, strict=True))
+        assert np.array_equal(fast.filter.x, general.filter.x), gateway
