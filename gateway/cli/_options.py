@@ -12,6 +12,7 @@ import math
 import os
 import socket
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
 
@@ -221,13 +222,24 @@ def serve(
     with Shutdown() as stop:
         print(f"{name}: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
         print(f"{name}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
-        with no_gc_pauses():
-            run_node(
-                bus,
-                node,
-                stop,
-                idle_timeout=args.idle_timeout,
-                period=frame_period,
-                log=log,
-                nap=nap,
-            )
+        wall, cpu = time.monotonic(), time.process_time()
+        try:
+            with no_gc_pauses():
+                run_node(
+                    bus,
+                    node,
+                    stop,
+                    idle_timeout=args.idle_timeout,
+                    period=frame_period,
+                    log=log,
+                    nap=nap,
+                )
+        finally:
+            cpu, wall = time.process_time() - cpu, time.monotonic() - wall
+            print(cpu_line(name, cpu, wall), file=sys.stderr)
+
+
+def cpu_line(name: str, cpu: float, wall: float) -> str:
+    """What a node's loop cost the host: a rig that needs more than its cores falls behind."""
+    share = f" ({100 * cpu / wall:.0f} % of one core)" if wall > 0 else ""
+    return f"{name}: loop CPU {cpu:.2f} s in {wall:.2f} s{share}"

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from typing import TYPE_CHECKING
 
 from gateway.cli._options import (
@@ -15,6 +16,7 @@ from gateway.cli._options import (
     add_node_arguments,
     add_realtime_argument,
     close_log,
+    cpu_line,
     open_log_and_bus,
 )
 from gateway.cli._output import ProgressLine
@@ -41,6 +43,7 @@ def _do_fcc(args: argparse.Namespace) -> int:
         with Shutdown() as stop:
             print(f"fcc: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
             stop.wait(args.start_delay)
+            wall, cpu = time.monotonic(), time.process_time()
             with no_gc_pauses():
                 done = run_fcc(
                     bus,
@@ -52,6 +55,7 @@ def _do_fcc(args: argparse.Namespace) -> int:
                     log,
                     schedule=schedule,
                 )
+            cpu, wall = time.process_time() - cpu, time.monotonic() - wall
     finally:
         bus.shutdown()
         close_log(log)  # complete also on SIGINT/SIGTERM: Shutdown only set the event
@@ -60,6 +64,7 @@ def _do_fcc(args: argparse.Namespace) -> int:
         f" {schedule.summary(system.frame_period)}",
         file=sys.stderr,
     )
+    print(cpu_line("fcc", cpu, wall), file=sys.stderr)
     return 0
 
 
