@@ -42,7 +42,9 @@ from gateway.workflows import (
     hil_scenario,
 )
 
-WATCH_NAP = 0.001  # s the watcher sleeps when no frame is queued
+# s the watcher sleeps when no frame is queued: it only watches (the timestamps are the kernel's),
+# and on a 2-core host every wake-up it saves is CPU for the gateways (442 wake-ups/s at 1 ms).
+WATCH_NAP = 0.005
 
 if TYPE_CHECKING:
     from gateway.cli._options import Subparsers

@@ -195,9 +195,14 @@ def timing(decoded: list[tuple[float, str, int, dict]]) -> str:
             f" ms, p99 {np.quantile(lat, 0.99) * 1e3:.2f} ms, max {lat.max() * 1e3:.2f} ms,"
             f" later than 5 ms {np.mean(lat > 0.005):.3%}"
         )
+    # After the last SYNC the gateways' watchdog reports COMM_LOST with the last cycle's counter
+    # until they stop (seconds later): those frames are not late verdicts.
+    end = max(sync.values()) + 0.05
     for gateway in (1, 2, 3):
         name = f"GW_Status_{gateway}"
-        lag = np.array([t - sync[c] for t, n, c, _ in decoded if n == name and c in sync])
+        lag = np.array(
+            [t - sync[c] for t, n, c, _ in decoded if n == name and c in sync and t <= end]
+        )
         lines.append(
             f"GW_Status_{gateway}: {lag.size} frames, on the bus after their cycle's SYNC: p50"
             f" {np.median(lag) * 1e3:.2f} ms, p99 {np.quantile(lag, 0.99) * 1e3:.1f} ms, max"
@@ -231,6 +236,8 @@ def test_paper_scenario_in_real_time_at_1_ms(artifacts: tuple[Path, Path], tmp_p
     assert demo.returncode == 0, output[-3000:]
     decoded = unwrapped(read_log(out / "bus.log"))
     print(timing(decoded))
+    for log in sorted((out / "logs").glob("*.log")):
+        print(*[line for line in log.read_text().splitlines() if "loop CPU" in line], sep="\n")
     scenario = load_scenario(preset_path(DEMO_SCENARIO))
     onsets = {f.agent: round(f.onset / PERIOD) for f in scenario.faults}
     for gateway in (1, 2, 3):
