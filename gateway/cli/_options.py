@@ -13,6 +13,7 @@ import os
 import socket
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
 
@@ -180,14 +181,19 @@ def _positive_ms(text: str) -> float:
     return value
 
 
-def _priority(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not 1 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"expected an integer 1..99, got {text!r}")
-    return value
+def int_in(low: int, high: int) -> Callable[[str], int]:
+    """An argparse type: an integer ``low..high``, else a usage error that says so."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = low - 1
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer {low}..{high}, got {text!r}")
+        return value
+
+    return parse
 
 
 def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConfig:
@@ -200,7 +206,7 @@ def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConf
 def add_realtime_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rt-priority",
-        type=_priority,
+        type=int_in(1, 99),
         default=None,
         metavar="1..99",
         help="run the loop at SCHED_FIFO with this priority (needs CAP_SYS_NICE; the log says"

@@ -19,7 +19,13 @@ from typing import TYPE_CHECKING
 
 from gateway.bus.codec import FrameCodec
 from gateway.bus.load import bus_load
-from gateway.cli._options import add_bus_arguments, add_config_argument, add_log_arguments, open_bus
+from gateway.cli._options import (
+    add_bus_arguments,
+    add_config_argument,
+    add_log_arguments,
+    int_in,
+    open_bus,
+)
 from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis, timing_table
 from gateway.errors import ConfigError
 from gateway.fdi.telemetry import FaultEpisode
@@ -84,16 +90,6 @@ def _seed(text: str) -> int:
         value = -1
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
-def _rt_priority(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 2 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"expected an integer 2..99, got {text!r}")
     return value
 
 
@@ -468,7 +464,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     g.add_argument(
         "--rt-priority",
-        type=_rt_priority,
+        type=int_in(2, 99),  # the ECUs get one below
         default=None,
         metavar="2..99",
         help="SCHED_FIFO for the FCC at this priority and the ECUs one below (needs"
