@@ -169,8 +169,8 @@ class Recovery:
         self.age = np.zeros(m, dtype=np.int64)  # available cycles since the last gap
         self.wait = np.zeros(m, dtype=np.int64)  # after that gap: cycles NOT_READY (the bound)
         self.gap = np.zeros(m, dtype=np.int64)  # consecutive unavailable cycles
-        # At the start of the last gap: (error, age, join_age), for :meth:`repair`.
-        self._before_gap: list[tuple[FloatArray, int, int] | None] = [None] * m
+        # At the start of the last gap: (error, age, join_age, wait), for :meth:`repair`.
+        self._before_gap: list[tuple[FloatArray, int, int, int] | None] = [None] * m
 
     def observe(
         self,
@@ -212,7 +212,12 @@ class Recovery:
         """Component ``q`` was unavailable this cycle (``x``: the filter state after it)."""
         b = self.blocks[q]
         if self.gap[q] == 0:
-            self._before_gap[q] = (self.error[q].copy(), int(self.age[q]), int(self.join_age[q]))
+            self._before_gap[q] = (
+                self.error[q].copy(),
+                int(self.age[q]),
+                int(self.join_age[q]),
+                int(self.wait[q]),
+            )
             if self.error[q].any():
                 self.error[q] = b.decayed(self.error[q], int(self.age[q]))
         self.gap[q] += 1
@@ -237,16 +242,17 @@ class Recovery:
 
     def repair(self, q: int, cycles: int) -> None:
         """The late frames of ``q``'s last gap all came and the filter was stepped again with
-        them: its error is what it was before the gap, ``cycles`` (the gap's first cycle to
-        now) available cycles older, and it needs no wait."""
+        them: the gap never was. Its error is what it was before the gap, ``cycles`` (the gap's
+        first cycle to now) available cycles older, and so is its wait: none, or what is left
+        of the wait of an earlier gap that still held when this one began."""
         before = self._before_gap[q]
         if before is None:
             return
-        error, age, join_age = before
+        error, age, join_age, wait = before
         self.error[q] = error
         self.age[q] = age + cycles
         self.join_age[q] = join_age + cycles
-        self.wait[q] = 0
+        self.wait[q] = wait
         self.gap[q] = 0
         self._before_gap[q] = None
 

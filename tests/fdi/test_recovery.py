@@ -151,6 +151,35 @@ def test_one_lost_or_late_frame_costs_its_cycle_only(
             assert not_ok == [START], (gateway, source)
 
 
+def test_a_late_frame_during_the_wait_after_a_gap_keeps_that_wait(
+    started: dict[int, GatewayMonitor], run: Run
+) -> None:
+    """Every frame lost for 1,000 cycles, then, while the bound still keeps the blocks
+    NOT_READY, one own frame comes 3 cycles late, after its deadline: the filter is stepped
+    again with it, and the monitor decides from then on exactly as if it had come on time.
+    The repair of that one-cycle gap used to clear the wait of the long gap before it, which
+    the rig showed as a FAULT on a healthy agent 8 cycles after a 1,122-cycle gap."""
+    gap = range(START, START + 1_000)
+    late = START + 1_000 + 3  # the third cycle back, well inside the wait (about 300 cycles)
+    end = START + 1_000 + AFTER
+    for gateway, warm in started.items():
+        on_time, delayed = copy.deepcopy(warm), copy.deepcopy(warm)
+        reference = feed(on_time, run, range(START, end), {0: gap})
+        own = gateway
+        reports = feed(delayed, run, range(START, late + 3), {0: gap, own: range(late, late + 1)})
+        [closed] = [r for r in reports if r.cycle == late]  # by the SYNC two cycles later
+        assert closed.states[0] is AgentState.COMM_LOST, gateway
+        y = float(run.y[late, run.agent_ids.index(own)])
+        delayed.on_position(own, COUNTERS.cycle.wrap(late), COUNTERS.alive.wrap(late), y, 0.0)
+        assert delayed.late_used == 1, gateway
+        reports += feed(delayed, run, range(late + 3, end))
+        assert faults(reports, delayed.members) == [], gateway
+        after = [r.states for r in reports if r.cycle > late]
+        assert after == [r.states for r in reference if r.cycle > late], gateway
+        waiting = [r.cycle for r in reports if AgentState.NOT_READY in r.states]
+        assert waiting and waiting[-1] > late + 100, gateway  # the long gap's wait still holds
+
+
 def _coast(
     warm: GatewayMonitor, run: Run, agent: int, gap: int, end: int
 ) -> tuple[list[CycleReport], FloatArray, int]:
