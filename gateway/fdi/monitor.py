@@ -16,10 +16,16 @@ blocks are ``NOT_READY`` for as many cycles as the bound of their coasted error 
 (:mod:`gateway.fdi.recovery`): none after one lost cycle, a few hundred after a long gap or a
 join mid-run. A source is needed by a block when it is the block's agent, the gateway's own
 agent (every ``z_ij = y_i - y_j`` needs ``y_i``) or the command (which is the cycle itself).
+
+The cycle counter on the bus has 12 bits: a gateway that receives nothing for 4,096 cycles or
+more (its receive buffer overflowed, it was stopped) cannot tell from the counter how often it
+wrapped meanwhile. The SYNC's receive timestamp can: a SYNC that comes whole wraps of frame
+periods later than its counter says is placed that many wraps on.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -157,6 +163,9 @@ class GatewayMonitor:
         self._pending: dict[int, _Pending] = {}
         self._next = 0  # next cycle to process
         self._sync: int | None = None  # latest SYNC cycle (unwrapped)
+        self._sync_time = math.nan  # its receive timestamp
+        assert design.dt is not None  # the filter takes discrete designs only
+        self._period = design.dt
         self._latest = -np.inf  # the latest timestamp of a frame (the seconds deadline's clock)
         self.recovery = Recovery(design, thresholds, self.config.warmup_cycles)
         self._was_available = np.zeros(m, dtype=bool)
@@ -174,6 +183,20 @@ class GatewayMonitor:
         """The unwrapped cycle nearest the latest SYNC with this counter."""
         return self.counters.cycle.unwrap(counter, self._sync)
 
+    def _unwrap_sync(self, counter: int, timestamp: float) -> int:
+        """The unwrapped cycle of a SYNC: nearest the latest SYNC, and as many whole wraps of
+        the counter later as the receive clock says passed beyond that (none when the clock
+        runs faster than the loop, as on the embedded bus, or is not a number)."""
+        cycle = self._unwrap(counter)
+        if self._sync is None or cycle <= self._sync:
+            return cycle
+        elapsed = (timestamp - self._sync_time) / self._period
+        if not math.isfinite(elapsed):
+            return cycle
+        modulo = self.counters.cycle.modulo
+        wraps = math.floor((elapsed - (cycle - self._sync)) / modulo + 0.5)
+        return cycle + max(wraps, 0) * modulo
+
     # --- inputs ----------------------------------------------------------------------------
 
     def on_command(
@@ -183,13 +206,14 @@ class GatewayMonitor:
         if self._sync is None:
             self._sync = counter
             self._next = counter
-        cycle = self._unwrap(counter)
+        cycle = self._unwrap_sync(counter, timestamp)
         if cycle < self._next or (cycle in self._pending and self._pending[cycle].command):
             self.health[COMMAND].late += 1  # a repeated or old SYNC: not a new cycle
             return []
         self.health[COMMAND].received += 1
         self._latest = max(self._latest, timestamp)
-        self._sync = max(self._sync, cycle)
+        if cycle >= self._sync:
+            self._sync, self._sync_time = cycle, timestamp
         pending = self._pending.setdefault(cycle, _Pending(timestamp))
         pending.timestamp = timestamp
         if self._alive_ok(COMMAND, cycle, alive):

@@ -151,6 +151,26 @@ def test_one_lost_or_late_frame_costs_its_cycle_only(
             assert not_ok == [START], (gateway, source)
 
 
+def test_a_gap_of_whole_counter_wraps_is_seen_on_the_receive_clock(
+    started: dict[int, GatewayMonitor], run: Run
+) -> None:
+    """Every frame lost for exactly twice the 4,096 values of the cycle counter: the first
+    SYNC after the gap has the counter that follows the last one before it. Its receive time,
+    8.2 s later, places it 8,192 cycles on, so the gap is coasted and waited for as any other.
+    Seen on the overloaded rig: gateway 1 lost 12,289 cycles (3 wraps and 1), took the next
+    SYNC for the next cycle, and reported its healthy agent FAULT 3 cycles later."""
+    wraps = 2 * COUNTERS.cycle.modulo
+    for gateway, warm in started.items():
+        m = copy.deepcopy(warm)
+        end = START + wraps + AFTER
+        reports = feed(m, run, range(START, end), {0: range(START, START + wraps)})
+        assert faults(reports, m.members) == [], gateway
+        back = [r.cycle for r in reports if not np.isnan(r.timestamp)]
+        assert back[0] == START + wraps, gateway  # the cycle numbers go on with the loop's
+        assert m.health[0].missing == wraps, gateway
+        assert all(s is AgentState.OK for s in reports[-1].states), gateway
+
+
 def test_a_late_frame_during_the_wait_after_a_gap_keeps_that_wait(
     started: dict[int, GatewayMonitor], run: Run
 ) -> None:
