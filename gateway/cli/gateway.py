@@ -83,7 +83,7 @@ def _do_gateway(args: argparse.Namespace) -> int:
         f"{ {s: v.missing for s, v in h.items()} }",
         file=sys.stderr,
     )
-    for event in node.events[-20:]:
+    for event in node.events:  # every one: the log is where a rig engineer reads them
         print(f"gateway {args.agent}: {event}", file=sys.stderr)
     timing = node.timing()
     for line in timing_lines(f"gateway {args.agent}", timing):
