@@ -191,9 +191,10 @@ def _print_summary(
 def _do_demo(args: argparse.Namespace) -> int:
     jitter = _bus_jitter(args)
     embedded = args.interface is None and args.channel is None
-    if embedded and (args.group_ecus or args.rt_priority is not None):
+    if embedded and (args.group_ecus or args.group_gateways or args.rt_priority is not None):
         args.usage_error(
-            "--group-ecus/--rt-priority: expected --interface/--channel (one process per node);"
+            "--group-ecus/--group-gateways/--rt-priority: expected --interface/--channel"
+            " (one process per node);"
             " the embedded bus runs every node in this process"
         )
     system = load_system(args.config)
@@ -324,13 +325,17 @@ def _demo_processes(
     watcher = TimingWatcher(codec, system.frame_period)
     bus = open_bus(args)
     try:
-        for i in system.agent_ids:
+        gateway_groups = (
+            [system.agent_ids] if args.group_gateways else [(i,) for i in system.agent_ids]
+        )
+        for group in gateway_groups:
+            agents = [str(i) for i in group]
             spawn(
-                f"gateway_{i}",
+                "gateway_" + "_".join(agents),
                 [
                     "gateway",
                     "--agent",
-                    str(i),
+                    *agents,
                     *bus_args,
                     "--design",
                     design,
@@ -461,6 +466,13 @@ def add_subparser(subparsers: Subparsers) -> None:
         action="store_true",
         help="simulate every ECU in one process (hil-fdi ecu --agent 1 2 3), as a HIL"
         " simulator hosts every plant model on one target; the gateways stay one process each",
+    )
+    g.add_argument(
+        "--group-gateways",
+        action="store_true",
+        help="run every gateway in one process (hil-fdi gateway --agent 1 2 3): each frame"
+        " received and decoded once, for a host with fewer cores than processes; each gateway"
+        " still decides, records and sends its status frames as alone",
     )
     g.add_argument(
         "--rt-priority",

@@ -1,4 +1,5 @@
-"""``hil-fdi gateway``: the diagnostic gateway of one agent (fault-status frames, recording).
+"""``hil-fdi gateway``: the diagnostic gateway of an agent (fault-status frames, recording), or
+of several agents in one process.
 
 The deadline, warm-up and watchdog options follow the rig's timing model (``docs/timing.md``);
 the frames it reads and sends are laid out in ``docs/frames.md``.
@@ -26,7 +27,7 @@ from gateway.cli._options import (
 from gateway.cli._output import timing_lines
 from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
-from gateway.runtime.node import GatewayNode
+from gateway.runtime.node import GatewayGroup, GatewayNode
 from gateway.runtime.rig import make_gateway_node
 from gateway.store.artifacts import load_designs, load_thresholds, save_timing, timing_path
 from gateway.store.config import load_system
@@ -40,73 +41,96 @@ if TYPE_CHECKING:
     from gateway.cli._options import Subparsers
 
 
-def _make_gateway(args: argparse.Namespace, system: SystemConfig, codec: FrameCodec) -> GatewayNode:
+def _make_gateways(
+    args: argparse.Namespace, system: SystemConfig, codec: FrameCodec
+) -> list[GatewayNode]:
     designs = load_designs(args.design or DEFAULT_DESIGN, system)
     thresholds = load_thresholds(args.thresholds or DEFAULT_THRESHOLDS, system, designs)
-    if args.agent not in designs:
-        raise ConfigError(f"--agent: expected one of {sorted(designs)}, got {args.agent}")
-    return make_gateway_node(
-        args.agent,
-        designs,
-        thresholds,
-        codec,
-        monitor=monitor_config(args, system.frame_period),
-        record_dir=Path(args.record) if args.record else None,
-        recording_id=args.recording_id,
-        connect=args.connect,
-    )
+    agents: list[int] = args.agent
+    if any(a not in designs for a in agents) or len(set(agents)) != len(agents):
+        raise ConfigError(f"--agent: expected distinct agents of {sorted(designs)}, got {agents}")
+    return [
+        make_gateway_node(
+            agent,
+            designs,
+            thresholds,
+            codec,
+            monitor=monitor_config(args, system.frame_period),
+            record_dir=Path(args.record) if args.record else None,
+            recording_id=args.recording_id,
+            connect=args.connect,
+        )
+        for agent in agents
+    ]
 
 
 def _do_gateway(args: argparse.Namespace) -> int:
     system = load_system(args.config)
     codec = hil_codec(system)
-    node = _make_gateway(args, system, codec)
+    nodes = _make_gateways(args, system, codec)
+    node = GatewayGroup(nodes) if len(nodes) > 1 else nodes[0]
     try:
         log, bus = open_log_and_bus(args)
     except ConfigError:
         node.close()
         raise
+    name = "gateway " + " ".join(str(a) for a in args.agent)
     try:
-        name = f"gateway {args.agent}"
         serve(
             name, bus, node, args, system.frame_period, log, nap=NAP_PERIODS * system.frame_period
         )
     finally:
-        node.close()  # flushes the recording and the log, also on SIGINT/SIGTERM
+        node.close()  # flushes the recordings and the log, also on SIGINT/SIGTERM
         bus.shutdown()
-        close_log(log, f"gateway {args.agent}")
+        close_log(log, name)
+    for gateway in nodes:
+        _summary(gateway, args.record)
+    return 0
+
+
+def _summary(node: GatewayNode, record: str | None) -> None:
+    """What one gateway saw and decided, for its log: counts, every event, its timing."""
+    name = f"gateway {node.agent}"
     h = node.monitor.health
     print(
-        f"gateway {args.agent}: {node.reports} cycles,"
+        f"{name}: {node.reports} cycles,"
         f" states {[s.name for s in node.monitor.states]},"
         f" bad frames {node.counters.bad}, missing "
         f"{ {s: v.missing for s, v in h.items()} }",
         file=sys.stderr,
     )
     for event in node.events:  # every one: the log is where a rig engineer reads them
-        print(f"gateway {args.agent}: {event}", file=sys.stderr)
+        print(f"{name}: {event}", file=sys.stderr)
     timing = node.timing()
-    for line in timing_lines(f"gateway {args.agent}", timing):
+    for line in timing_lines(name, timing):
         print(line, file=sys.stderr)
-    if args.record:
-        path = timing_path(Path(args.record), args.agent)
-        save_timing(path, timing, f"gateway {args.agent}")
-        print(f"gateway {args.agent}: timing figures in {path}", file=sys.stderr)
-    return 0
+    if record:
+        path = timing_path(Path(record), node.agent)
+        save_timing(path, timing, name)
+        print(f"{name}: timing figures in {path}", file=sys.stderr)
 
 
 def add_subparser(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         "gateway",
         help="one diagnostic gateway: residuals and fault status",
-        description="Gateway of agent --agent N: decode commands and positions,"
+        description="Gateway of agent --agent N (or of each of several agents, in one"
+        " process): decode commands and positions,"
         " form z_i, run the filter, decide per monitored agent and send"
         " GW_Status_N (every 10 ms and on change) and GW_Residual_N.",
     )
     add_config_argument(p)
     add_bus_arguments(p)
     add_log_arguments(p)
-    p.add_argument("--agent", type=int, required=True, help="agent id of this gateway")
+    p.add_argument(
+        "--agent",
+        type=int,
+        nargs="+",
+        required=True,
+        help="agent id of this gateway; several (--agent 1 2 3): one process runs them all,"
+        " each frame received and decoded once (each gateway still decides, records and sends"
+        " its status frames as alone)",
+    )
     p.add_argument("--design", type=Path, default=None, help="design artifact")
     p.add_argument("--thresholds", type=Path, default=None, help="thresholds file")
     p.add_argument("--record", default=None, help="directory for gateway_<N>.rrd")

@@ -27,7 +27,7 @@ import can
 import numpy as np
 
 from gateway.bus.codec import FrameCodec
-from gateway.bus.frames import BadFrameError, CommandFrame, PositionFrame, StatusFrame
+from gateway.bus.frames import BadFrameError, CommandFrame, Frame, PositionFrame, StatusFrame
 from gateway.bus.health import FrameCounters
 from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
@@ -118,18 +118,27 @@ class GatewayNode:
         self._last_report: CycleReport | None = None
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
-        self.counters.received += 1
-        self.telemetry.faults.resolve()  # the status frames sent since the last call
         try:
             frame = self.codec.decode(msg)
-        except BadFrameError as exc:
-            self.counters.bad[exc.kind] = self.counters.bad.get(exc.kind, 0) + 1
+        except FrameError as exc:
+            return self.on_decoded(msg, None, exc)
+        return self.on_decoded(msg, frame)
+
+    def on_decoded(
+        self, msg: can.Message, frame: Frame | None, error: FrameError | None = None
+    ) -> list[can.Message]:
+        """:meth:`on_message` for a frame already decoded by this node's codec (``frame``, or
+        the ``error`` that decoding raised): a :class:`GatewayGroup` decodes each frame once."""
+        self.counters.received += 1
+        self.telemetry.faults.resolve()  # the status frames sent since the last call
+        if isinstance(error, BadFrameError):
+            self.counters.bad[error.kind] = self.counters.bad.get(error.kind, 0) + 1
             source = self._source_of.get(msg.arbitration_id)
             reports = [] if source is None else self.monitor.on_bad_frame(source)
             return self._emit(reports)
-        except FrameError as exc:  # any other decoding problem: counted, never raised
+        if error is not None:  # any other decoding problem: counted, never raised
             self.counters.bad["format"] = self.counters.bad.get("format", 0) + 1
-            self.events.append(str(exc))
+            self.events.append(str(error))
             return []
         if isinstance(frame, CommandFrame):
             self._last_sync = self.last_activity = self.clock()
@@ -212,6 +221,39 @@ class GatewayNode:
             if last is not None:
                 self.recorder.add_timing(last.cycle, last.timestamp, self.timing())
             self.recorder.close()
+
+
+class GatewayGroup:
+    """Several gateways in one process (``hil-fdi gateway --agent 1 2 3``), as a rig computer
+    may host them: each frame is received and decoded once and given to every gateway in turn.
+    Each keeps its own monitor, recorder, status frames and figures, and decides as it would
+    alone; the host saves a receive, a decode and a loop per frame for every gateway beyond the
+    first."""
+
+    def __init__(self, nodes: Sequence[GatewayNode]) -> None:
+        if not nodes or any(n.codec is not nodes[0].codec for n in nodes):
+            raise ValueError("a gateway group needs one or more gateways sharing one codec")
+        self.nodes = tuple(nodes)
+        self.codec = nodes[0].codec
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError as exc:
+            return [out for n in self.nodes for out in n.on_decoded(msg, None, exc)]
+        return [out for n in self.nodes for out in n.on_decoded(msg, frame)]
+
+    def on_idle(self, now: float, sync_timeout: float, status_interval: float) -> list[can.Message]:
+        return [out for n in self.nodes for out in n.on_idle(now, sync_timeout, status_interval)]
+
+    @property
+    def last_activity(self) -> float | None:
+        times = [n.last_activity for n in self.nodes if n.last_activity is not None]
+        return max(times) if times else None
+
+    def close(self) -> None:
+        for n in self.nodes:
+            n.close()
 
 
 class GatewayRecorderLike(Protocol):
@@ -463,7 +505,7 @@ def run_fcc(
 
 def run_node(
     bus: can.BusABC,
-    node: EcuNode | EcuGroup | GatewayNode,
+    node: EcuNode | EcuGroup | GatewayNode | GatewayGroup,
     stop: threading.Event,
     idle_timeout: float | None = None,
     period: float = 0.001,
@@ -487,7 +529,7 @@ def run_node(
     while not stop.is_set():
         msg = bus.recv(timeout=0.0 if nap > 0 else timing.poll)
         now = time.monotonic()
-        if isinstance(node, GatewayNode):
+        if isinstance(node, (GatewayNode, GatewayGroup)):
             for out in node.on_idle(now, timing.sync_timeout, timing.status_interval):
                 _send(bus, out, log)
         if msg is None:

@@ -183,6 +183,9 @@ def test_demo_help_explains_the_jitter_options(capsys: pytest.CaptureFixture[str
     assert "embedded bus only: not with --interface/--channel" in out
 
 
+GROUPING = "--group-ecus/--group-gateways/--rt-priority"
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -194,11 +197,9 @@ def test_demo_help_explains_the_jitter_options(capsys: pytest.CaptureFixture[str
             ["demo", "--rt-priority", "x"],
             "argument --rt-priority: expected an integer 2..99, got 'x'",
         ),
-        (["demo", "--group-ecus"], "--group-ecus/--rt-priority: expected --interface/--channel"),
-        (
-            ["demo", "--rt-priority", "50"],
-            "--group-ecus/--rt-priority: expected --interface/--channel",
-        ),
+        (["demo", "--group-ecus"], f"{GROUPING}: expected --interface/--channel"),
+        (["demo", "--group-gateways"], f"{GROUPING}: expected --interface/--channel"),
+        (["demo", "--rt-priority", "50"], f"{GROUPING}: expected --interface/--channel"),
     ],
 )
 def test_demo_refuses_bad_real_time_options(
@@ -220,6 +221,14 @@ def test_demo_refuses_bad_real_time_options(
         (
             ["ecu", "--agent", "1", "7"],
             "--agent: expected distinct agents of [1, 2, 3], got [1, 7]",
+        ),
+        (
+            ["gateway", "--agent", "2", "2"],
+            "--agent: expected distinct agents of [1, 2, 3], got [2, 2]",
+        ),
+        (
+            ["gateway", "--agent", "1", "9"],
+            "--agent: expected distinct agents of [1, 2, 3], got [1, 9]",
         ),
         (
             ["gateway", "--agent", "1", "--deadline-ms", "0"],

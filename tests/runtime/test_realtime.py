@@ -217,15 +217,25 @@ def timing(decoded: list[tuple[float, str, int, dict]]) -> str:
     return "\n".join(lines)
 
 
-def test_paper_scenario_in_real_time_at_1_ms(artifacts: tuple[Path, Path], tmp_path: Path) -> None:
-    """The 44 s demo at 1 ms, the ECUs in one simulator process, one process per gateway, the
-    FCC and the ECU simulator at SCHED_FIFO: every fault detected and isolated by every
-    gateway, none before its onset."""
+@pytest.mark.parametrize(
+    ("grouping", "processes"),
+    [
+        (("--group-ecus",), 5),  # 3 gateways, the ECU simulator, the FCC
+        (("--group-ecus", "--group-gateways"), 3),  # the gateways, the ECU simulator, the FCC
+    ],
+    ids=["a-process-per-gateway", "gateways-in-one-process"],
+)
+def test_paper_scenario_in_real_time_at_1_ms(
+    artifacts: tuple[Path, Path], tmp_path: Path, grouping: tuple[str, ...], processes: int
+) -> None:
+    """The 44 s demo at 1 ms, the ECUs in one simulator process, one process per gateway (the
+    mission's shape) or the three gateways in one, the FCC and the ECU simulator at
+    SCHED_FIFO: every fault detected and isolated by every gateway, none before its onset."""
     out = tmp_path / "rig"
     started = time.perf_counter()
-    demo = start_demo(out, artifacts, "--group-ecus", "--rt-priority", "50")
+    demo = start_demo(out, artifacts, *grouping, "--rt-priority", "50")
     try:
-        nodes = assert_isolated(demo, 5)  # 3 gateways, the ECU simulator, the FCC
+        nodes = assert_isolated(demo, processes)
         output, _ = demo.communicate(timeout=300)
     finally:
         if demo.poll() is None:
