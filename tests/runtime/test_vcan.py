@@ -65,6 +65,16 @@ def _vcan_problem() -> str | None:
     return None
 
 
+def gateway_log_on(rig: Rig, gateway: int, words: tuple[str, ...], most: int = 40) -> str:
+    """The lines of a gateway's log (its exit summary and events) that name one of ``words``:
+    the post-mortem of a verdict the test did not expect, since the VM's files are gone after
+    the run."""
+    lines = [
+        line for line in rig.err(f"gateway_{gateway}").splitlines() if any(w in line for w in words)
+    ]
+    return "\n".join(lines[:most])
+
+
 @pytest.fixture(scope="module")
 def vcan() -> str:
     problem = _vcan_problem()
@@ -479,7 +489,10 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
             # on gateway 2, whose own position z_2j = y_2 - y_j needs.
             if gateway != 2:
                 gone = [(c, s) for c, t, s in others if 30 < c and t <= end and s != "OK"]
-                assert not gone, f"gateway {gateway}, agent {other}: {gone[:5]}"
+                assert not gone, (
+                    f"gateway {gateway}, agent {other}: {gone[:5]}; its log says:\n"
+                    + gateway_log_on(rig, gateway, ("DATA_INVALID", "COMM_LOST", "cycles,"))
+                )
             final = [s for _, t, s in others if t <= end][-1]
             assert final == "OK", f"gateway {gateway}, agent {other} ends {final}"
     assert_replay_gives_the_live_verdicts(rig)
