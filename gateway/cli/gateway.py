@@ -98,7 +98,8 @@ def _summary(node: GatewayNode, record: str | None) -> None:
         f" bad frames {node.counters.bad}, missing "
         f"{ {s: v.missing for s, v in h.items()} }, invalid"
         f" { {s: v.invalid for s, v in h.items()} }, alive-counter jumps"
-        f" { {s: v.counter_jumps for s, v in h.items()} }",
+        f" { {s: v.counter_jumps for s, v in h.items()} }, reordered"
+        f" { {s: v.reordered for s, v in h.items()} }",
         file=sys.stderr,
     )
     for event in node.events:  # every one: the log is where a rig engineer reads them

@@ -98,7 +98,8 @@ class SourceHealth:
     late: int = 0
     invalid: int = 0
     counter_jumps: int = 0
-    last_alive: int | None = None
+    reordered: int = 0  # frames that came after a newer frame of the same source
+    last_alive: int | None = None  # of the newest frame (the highest cycle) seen
     last_cycle: int | None = None
 
 
@@ -300,22 +301,29 @@ class GatewayMonitor:
 
     def _alive_ok(self, source: int, cycle: int, alive: int) -> bool:
         """E2E alive check: the counter advances by at least 1 and at most the cycles since the
-        source's last frame (a sender advances it per frame it sends, so a cycle it did not
+        source's newest frame (a sender advances it per frame it sends, so a cycle it did not
         answer, or a frame lost on the way, leaves a smaller step).
 
-        A repeated counter, a step that the cycles do not explain, or a restarted sender is a
-        counter jump. After as many cycles as the counter has values, any step is possible.
+        A frame older than the newest one of its source (overtaken on the way: a loaded host's
+        receive path can reorder one sender's frames) is checked backwards against that newest
+        frame, which stays the reference. A repeated counter, a step that the cycles do not
+        explain, or a restarted sender is a counter jump. After as many cycles as the counter
+        has values, any step is possible.
         """
         h = self.health[source]
-        ok = True
-        if h.last_alive is not None and h.last_cycle is not None:
-            cycles = cycle - h.last_cycle
-            alive_counter = self.counters.alive
-            step = alive_counter.wrap(alive - h.last_alive)
-            ok = cycles > 0 and (cycles >= alive_counter.modulo or 1 <= step <= cycles)
-            if not ok:
-                h.counter_jumps += 1
-        h.last_alive, h.last_cycle = alive, cycle
+        if h.last_alive is None or h.last_cycle is None:
+            h.last_alive, h.last_cycle = alive, cycle
+            return True
+        modulo = self.counters.alive.modulo
+        if cycle < h.last_cycle:
+            h.reordered += 1
+            cycles, step = h.last_cycle - cycle, self.counters.alive.wrap(h.last_alive - alive)
+        else:
+            cycles, step = cycle - h.last_cycle, self.counters.alive.wrap(alive - h.last_alive)
+            h.last_alive, h.last_cycle = alive, cycle
+        ok = cycles > 0 and (cycles >= modulo or 1 <= step <= cycles)
+        if not ok:
+            h.counter_jumps += 1
         return ok
 
     # --- processing ------------------------------------------------------------------------

@@ -544,16 +544,40 @@ ALIVE = [
         0,
     ),
     # Agent 3's frame of cycle SPOILT comes after its frame of SPOILT + 1, within the deadline
-    # and with the right counter: older than the last one seen, so a counter jump.
+    # and with the right counter (a loaded host's receive path reorders frames): checked
+    # against the newer frame, it fits, and nothing is lost.
     (
         "reordered-within-deadline",
         {
             Position(3, SPOILT): [],
             Position(3, SPOILT + 1): [Position(3, SPOILT + 1), Position(3, SPOILT)],
         },
+        [],
+        "OOO",
+        0,
+    ),
+    # The same, but the older frame repeats the newer one's counter: a jump for its cycle only
+    # (the newer frame stays the reference, so the next one is fine).
+    (
+        "reordered-with-a-repeated-counter",
+        {
+            Position(3, SPOILT): [],
+            Position(3, SPOILT + 1): [
+                Position(3, SPOILT + 1),
+                Position(3, SPOILT, alive=_alive(SPOILT, 1)),
+            ],
+        },
         [(1, "OOD")],
         "OON",
         1,
+    ),
+    # The SYNC of cycle SPOILT comes after the one of SPOILT + 1 (its positions came first).
+    (
+        "reordered-command",
+        {Sync(SPOILT): [], Sync(SPOILT + 1): [Sync(SPOILT + 1), Sync(SPOILT)]},
+        [],
+        "OOO",
+        0,
     ),
     # A frame lost on the bus: the counter moved on with the cycle, no jump.
     ("frame-lost", {Position(3, SPOILT): []}, [(1, "OOC")], "OON", 0),
@@ -589,6 +613,8 @@ def test_alive_counter_jump_is_data_invalid(
         if case != "command-jumps":  # a lost or bad position frame costs its cycles only
             assert set(waits.values()) <= {0}, case
         assert sum(h.counter_jumps for h in run.monitor.health.values()) == jumps, case
+        reordered = sum(h.reordered for h in run.monitor.health.values())
+        assert reordered == case.startswith("reordered"), case
 
 
 # --- a fault ----------------------------------------------------------------------------------
