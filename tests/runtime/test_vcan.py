@@ -461,6 +461,8 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
     assert fcc.wait(timeout=60) == 0
     codes = rig.close()
     assert all(code == 0 for code in codes.values()), codes
+    for gateway in (1, 2, 3):  # what each gateway counted: missing, invalid, jumps, reordered
+        print(gateway_log_on(rig, gateway, ("alive-counter jumps",)))
     frames = read_candump(rig.log)
     end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
     for gateway in (1, 2, 3):
