@@ -325,10 +325,7 @@ def _demo_processes(
     watcher = TimingWatcher(codec, system.frame_period)
     bus = open_bus(args)
     try:
-        gateway_groups = (
-            [system.agent_ids] if args.group_gateways else [(i,) for i in system.agent_ids]
-        )
-        for group in gateway_groups:
+        for group in _processes(system.agent_ids, args.group_gateways):
             agents = [str(i) for i in group]
             spawn(
                 "gateway_" + "_".join(agents),
@@ -355,8 +352,7 @@ def _demo_processes(
         rt = args.rt_priority
         fcc_rt = [] if rt is None else ["--rt-priority", str(rt)]
         ecu_rt = [] if rt is None else ["--rt-priority", str(rt - 1)]
-        ecu_groups = [system.agent_ids] if args.group_ecus else [(j,) for j in system.agent_ids]
-        for group in ecu_groups:
+        for group in _processes(system.agent_ids, args.group_ecus):
             agents = [str(j) for j in group]
             spawn(
                 "ecu_" + "_".join(agents),
@@ -426,6 +422,11 @@ def _demo_processes(
         ),
     )
     return code or (1 if failed else 0)
+
+
+def _processes(agents: Sequence[int], grouped: bool) -> list[Sequence[int]]:
+    """The agents of each node process: all in one when ``grouped``, else one each."""
+    return [agents] if grouped else [(j,) for j in agents]
 
 
 def add_subparser(subparsers: Subparsers) -> None:

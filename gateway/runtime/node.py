@@ -68,6 +68,14 @@ class WatchdogTiming:
 # --- gateway node ------------------------------------------------------------------------------
 
 
+def decoded(codec: FrameCodec, msg: can.Message) -> tuple[Frame | None, FrameError | None]:
+    """``msg`` decoded, or the error decoding raised (a gateway counts it, never raises it)."""
+    try:
+        return codec.decode(msg), None
+    except FrameError as exc:
+        return None, exc
+
+
 class GatewayNode:
     """Decodes frames, feeds the :class:`GatewayMonitor`, encodes its status frames.
 
@@ -118,11 +126,7 @@ class GatewayNode:
         self._last_report: CycleReport | None = None
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
-        try:
-            frame = self.codec.decode(msg)
-        except FrameError as exc:
-            return self.on_decoded(msg, None, exc)
-        return self.on_decoded(msg, frame)
+        return self.on_decoded(msg, *decoded(self.codec, msg))
 
     def on_decoded(
         self, msg: can.Message, frame: Frame | None, error: FrameError | None = None
@@ -237,11 +241,8 @@ class GatewayGroup:
         self.codec = nodes[0].codec
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
-        try:
-            frame = self.codec.decode(msg)
-        except FrameError as exc:
-            return [out for n in self.nodes for out in n.on_decoded(msg, None, exc)]
-        return [out for n in self.nodes for out in n.on_decoded(msg, frame)]
+        frame, error = decoded(self.codec, msg)
+        return [out for n in self.nodes for out in n.on_decoded(msg, frame, error)]
 
     def on_idle(self, now: float, sync_timeout: float, status_interval: float) -> list[can.Message]:
         return [out for n in self.nodes for out in n.on_idle(now, sync_timeout, status_interval)]
