@@ -14,7 +14,7 @@ from gateway.model.system import SystemConfig
 from gateway.runtime.node import StatusObserver
 from gateway.runtime.rig import bus_outcomes
 from gateway.sim.outcome import Outcome
-from gateway.sim.scenario import Scenario, Signals
+from gateway.sim.scenario import Signals
 from gateway.workflows import Reporter
 
 # --- progress ----------------------------------------------------------------------------------
@@ -101,6 +101,7 @@ OUTCOME_HEADERS = [
     "fault onset s",
     "detected at s",
     "delay s",
+    "faults missed",
     "isolated",
     "false alarms",
 ]
@@ -108,20 +109,28 @@ OUTCOME_HEADERS = [
 
 def outcome_rows(rows: Sequence[Outcome]) -> list[list[object]]:
     return [
-        [r.agent, r.monitored, r.onset, r.detected_at, r.delay, r.isolated, r.false_alarms]
+        [
+            r.agent,
+            r.monitored,
+            r.onset,
+            r.detected_at,
+            r.delay,
+            r.missed if r.onset is not None else None,
+            r.isolated,
+            r.false_alarms,
+        ]
         for r in rows
     ]
 
 
 def bus_diagnosis(
     system: SystemConfig,
-    scenario: Scenario,
     observer: StatusObserver,
     signals: Signals,
     cycles: int,
 ) -> tuple[str, str, int]:
     """The detection table read off the status frames, its verdict line and exit code."""
-    rows = bus_outcomes(observer, signals, cycles, system, scenario)
+    rows = bus_outcomes(observer, signals, cycles, system)
     missed = [r for r in rows if r.onset is not None and not r.isolated]
     false_alarms = sum(r.false_alarms for r in rows)
     if missed or false_alarms:

@@ -153,7 +153,7 @@ def _print_summary(
     jitter: str | None = None,
     timing: str | None = None,
 ) -> int:
-    outcome_table, verdict, code = bus_diagnosis(system, scenario, observer, signals, cycles)
+    outcome_table, verdict, code = bus_diagnosis(system, observer, signals, cycles)
     print(
         f"\nHIL run '{scenario.name}': {cycles} cycles of {system.frame_period * 1e3:g} ms"
         f" in {elapsed:.1f} s; verdicts decoded from the GW_Status frames on the bus:"

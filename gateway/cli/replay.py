@@ -128,7 +128,7 @@ def _do_replay(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     signals = scenario_signals(system, scenario)
     cycles = min(result.cycles, signals.cycles)
-    outcome_table, verdict, code = bus_diagnosis(system, scenario, result.observer, signals, cycles)
+    outcome_table, verdict, code = bus_diagnosis(system, result.observer, signals, cycles)
     print(f"\nagainst scenario '{scenario.name}' (its fault onsets; the log does not know them):")
     print(outcome_table)
     print(verdict)

@@ -48,7 +48,7 @@ def _do_simulate(args: argparse.Namespace) -> int:
         f"simulate {scenario.name}",
         reporter=REPORTER,
     )
-    rows = evaluate(result, thresholds, scenario)
+    rows = evaluate(result, thresholds)
     print(f"\nScenario '{scenario.name}' ({scenario.duration:g} s, seed {scenario.seed}):")
     print(table(OUTCOME_HEADERS, outcome_rows(rows)))
 
@@ -68,7 +68,7 @@ def _do_simulate(args: argparse.Namespace) -> int:
             f"validate ({args.validation_runs} fault-free runs)",
             reporter=REPORTER,
         )
-        false_rows = evaluate(validation, thresholds, scenario.without_faults())
+        false_rows = evaluate(validation, thresholds)
         per: dict[tuple[int, int], int] = {}
         for r in false_rows:
             per[(r.agent, r.monitored)] = per.get((r.agent, r.monitored), 0) + r.false_alarms

@@ -216,7 +216,6 @@ def bus_outcomes(
     signals: Signals,
     cycles: int,
     system: SystemConfig,
-    scenario: Scenario,
 ) -> list[Outcome]:
     """Detection rows computed from the status frames read off the bus."""
     t: FloatArray = np.arange(cycles, dtype=np.float64) * system.frame_period
@@ -228,8 +227,7 @@ def bus_outcomes(
         alarm[i] = np.stack([history[:, j - 1] == AgentState.FAULT for j in members[i]], axis=-1)[
             :, None, :
         ]
-    faulty = np.abs(signals.f[:cycles]) > 0
-    return outcomes(t, alarm, members, faulty, system.agent_ids, scenario.fault_onsets())
+    return outcomes(t, alarm, members, signals.faulty[:cycles], system.agent_ids)
 
 
 __all__ = [

@@ -11,7 +11,6 @@ from numpy.typing import NDArray
 from gateway.fdi.decision import alarms, exceedances
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.agents import FloatArray
-from gateway.sim.scenario import Scenario
 from gateway.sim.simulate import SimulationResult
 
 
@@ -19,9 +18,18 @@ from gateway.sim.simulate import SimulationResult
 class Outcome:
     """One row of the summary table: gateway ``agent`` about monitored agent ``monitored``.
 
-    ``isolated`` is true when the fault was detected on its own component and no component of
-    a fault-free agent alarmed from the onset to the end of the run. ``false_alarms`` counts
-    alarm onsets on this component while agent ``monitored`` was fault-free.
+    Judged per fault interval of ``monitored`` (each maximal stretch of cycles where its fault
+    is present; a fault that ends and comes back is two): an alarm on an agent while it is
+    faulty is right, while it is healthy is wrong.
+
+    * ``onset``, ``detected_at``: the first interval's start and the first alarm inside it
+      (``None``: no fault, or that interval not detected).
+    * ``missed``: intervals of ``monitored`` with no alarm on it inside them.
+    * ``isolated``: every interval detected, and inside none of them an alarm on another
+      component that rose while that agent was healthy (``None``: ``monitored`` had no fault).
+    * ``false_alarms``: alarm onsets on this component while ``monitored`` was healthy. An
+      alarm that rose during a fault is that fault's until it drops, also after the fault
+      ended (the filter's residual decays; fault confirmation holds a verdict on purpose).
     """
 
     agent: int
@@ -31,12 +39,29 @@ class Outcome:
     detected_at: float | None
     false_alarms: int
     isolated: bool | None
+    missed: int = 0
 
     @property
     def delay(self) -> float | None:
         if self.onset is None or self.detected_at is None:
             return None
         return self.detected_at - self.onset
+
+
+def false_alarm_cycles(alarm: NDArray[np.bool_], healthy: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The cycles of the alarm episodes (maximal runs of a 1-D ``alarm``) that rose while the
+    agent was ``healthy``; an episode that rose during a fault is that fault's until it drops."""
+    rising = alarm & ~np.concatenate([[False], alarm[:-1]])
+    episode = np.cumsum(rising)  # 0 before the first episode
+    rose_healthy = np.concatenate([[False], healthy[rising]])
+    return np.asarray(alarm & rose_healthy[episode])
+
+
+def fault_intervals(faulty: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """``[start, end)`` cycle ranges of each maximal run of ``True`` in a 1-D mask."""
+    edges = np.diff(np.concatenate([[0], faulty.astype(np.int8), [0]]))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
 
 
 def alarm_series(result: SimulationResult, thresholds: Thresholds) -> dict[int, NDArray[np.bool_]]:
@@ -56,7 +81,7 @@ def _dt(result: SimulationResult) -> float:
     return float(t[1] - t[0])
 
 
-def evaluate(result: SimulationResult, thresholds: Thresholds, scenario: Scenario) -> list[Outcome]:
+def evaluate(result: SimulationResult, thresholds: Thresholds) -> list[Outcome]:
     """Rows for every gateway, monitored agent and run of an offline simulation."""
     return outcomes(
         result.signals.t,
@@ -64,7 +89,6 @@ def evaluate(result: SimulationResult, thresholds: Thresholds, scenario: Scenari
         result.members,
         result.signals.faulty,
         result.signals.agent_ids,
-        scenario.fault_onsets(),
     )
 
 
@@ -74,40 +98,47 @@ def outcomes(
     members: Mapping[int, tuple[int, ...]],
     faulty: NDArray[np.bool_],
     agent_ids: tuple[int, ...],
-    onsets: Mapping[int, float],
 ) -> list[Outcome]:
-    """Outcome rows from alarm states ``(cycles, runs, m)`` per gateway.
+    """Outcome rows (:class:`Outcome`) from alarm states ``(cycles, runs, m)`` per gateway.
 
-    ``faulty`` is ``(cycles, runs, agents)``: where each agent's fault is active. The same
-    function rates the offline simulation and the HIL run (alarms read off the bus).
+    ``faulty`` is ``(cycles, runs, agents)``: where each agent's fault is present
+    (:attr:`gateway.sim.scenario.Signals.faulty`). The one judge of the offline simulation,
+    the HIL run and its replay (alarms read off the bus).
     """
     rows: list[Outcome] = []
     for i, gateway_alarm in alarm.items():
         gateway_members = members[i]
+        columns = [agent_ids.index(j) for j in gateway_members]
         for run in range(gateway_alarm.shape[1]):
+            healthy = ~faulty[:, run, columns]  # (cycles, m), in the gateway's member order
+            wrong = np.stack(
+                [
+                    false_alarm_cycles(gateway_alarm[:, run, q], healthy[:, q])
+                    for q in range(len(gateway_members))
+                ],
+                axis=-1,
+            )
             for q, j in enumerate(gateway_members):
                 a = gateway_alarm[:, run, q]
-                healthy = ~faulty[:, run, agent_ids.index(j)]
                 rising = a & ~np.concatenate([[False], a[:-1]])
-                # An alarm that is still up when the fault ends is the fault's, not a new one.
-                false_alarms = int(np.sum(rising & healthy))
-                onset = onsets.get(j)
+                false_alarms = int(np.sum(rising & healthy[:, q]))
+                intervals = fault_intervals(~healthy[:, q])
+                onset: float | None = None
                 detected: float | None = None
                 isolated: bool | None = None
-                if onset is not None:
-                    hits = np.nonzero(a & (t >= onset))[0]
-                    detected = float(t[hits[0]]) if hits.size else None
-                    start = int(np.searchsorted(t, onset))
-                    others_ok = True
-                    for q2, j2 in enumerate(gateway_members):
-                        if j2 != j:
-                            wrong = (
-                                gateway_alarm[start:, run, q2]
-                                & ~faulty[start:, run, agent_ids.index(j2)]
-                            )
-                            others_ok &= not bool(np.any(wrong))
-                    isolated = detected is not None and others_ok
-                rows.append(Outcome(i, j, run, onset, detected, false_alarms, isolated))
+                missed = 0
+                if intervals:
+                    hits = [np.nonzero(a[start:end])[0] for start, end in intervals]
+                    missed = sum(h.size == 0 for h in hits)
+                    first, first_hits = intervals[0][0], hits[0]
+                    onset = float(t[first])
+                    detected = float(t[first + first_hits[0]]) if first_hits.size else None
+                    blamed_wrongly = any(
+                        bool(np.any(np.delete(wrong[start:end], q, axis=1)))
+                        for start, end in intervals
+                    )
+                    isolated = missed == 0 and not blamed_wrongly
+                rows.append(Outcome(i, j, run, onset, detected, false_alarms, isolated, missed))
     return rows
 
 

@@ -230,7 +230,10 @@ class Signals:
     (``y_bus = y + sensor``), ``loss`` the lost fraction ``b`` of a loss of effectiveness.
     ``f`` includes that fault as ``-loss · u`` with these commands ``u``; an ECU that applies
     the command it received instead uses :meth:`additive_without_loss` and ``loss``.
-    ``jam``, ``sensor`` and ``loss`` default to none.
+    ``present`` is where a fault is active by its specification (``onset <= t < end``), the
+    truth that a diagnosis is judged against: an oscillation or a loss of effectiveness passes
+    through zero while it is present. ``jam``, ``sensor``, ``loss`` and ``present`` default to
+    none.
     """
 
     t: FloatArray
@@ -242,11 +245,13 @@ class Signals:
     jam: NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0, 0), dtype=bool))
     sensor: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)))
     loss: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)))
+    present: NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0, 0), dtype=bool))
 
     def __post_init__(self) -> None:
         shape = self.u.shape
         for name, empty in (
             ("jam", np.zeros(shape, dtype=bool)),
+            ("present", np.zeros(shape, dtype=bool)),
             ("sensor", np.zeros(shape)),
             ("loss", np.zeros(shape)),
         ):
@@ -262,8 +267,9 @@ class Signals:
 
     @property
     def faulty(self) -> NDArray[np.bool_]:
-        """Where any fault is present, ``(cycles, runs, agents)``."""
-        return np.asarray((np.abs(self.f) > 0) | self.jam | (self.sensor != 0))
+        """Where any fault is present, ``(cycles, runs, agents)``: its specified window, and
+        wherever the signals carry one (for signals made without :func:`generate`)."""
+        return np.asarray(self.present | (np.abs(self.f) > 0) | self.jam | (self.sensor != 0))
 
     def additive_without_loss(self) -> FloatArray:
         """``f`` without the loss-of-effectiveness term ``-loss · u``."""
@@ -348,6 +354,7 @@ def generate(
     shape = (cycles, len(seeds), len(ids))
     u, d, f = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     jam, sensor, loss = np.zeros(shape, dtype=bool), np.zeros(shape), np.zeros(shape)
+    present = np.zeros(shape, dtype=bool)
     adm = scenario.admissible
     for r, seed in enumerate(seeds):
         for c, j in enumerate(ids):
@@ -371,7 +378,8 @@ def generate(
                 f[:, :, c] += fault.signal(t)[:, None]
             jam[:, :, c] |= fault.jammed(t)[:, None]
             sensor[:, :, c] += fault.sensor_offset(t)[:, None]
-    for a in (t, u, d, f, jam, sensor, loss):
+            present[:, :, c] |= fault.active(t)[:, None]
+    for a in (t, u, d, f, jam, sensor, loss, present):
         a.setflags(write=False)
     return Signals(
         t=t,
@@ -383,4 +391,5 @@ def generate(
         jam=jam,
         sensor=sensor,
         loss=loss,
+        present=present,
     )

@@ -272,7 +272,7 @@ def _demo(
         channel=f"test-demo-{threading.get_ident()}-{jitter is not None}",
         jitter=jitter,
     )
-    rows = bus_outcomes(run.observer, run.signals, run.cycles, system, scenario)
+    rows = bus_outcomes(run.observer, run.signals, run.cycles, system)
     history = {i: status_history(run.observer, i, run.cycles) for i in system.agent_ids}
     return DemoRun(rows, history, run.cycles, run.jitter)
 

@@ -29,7 +29,7 @@ def test_every_gateway_detects_and_isolates_every_fault(
     signals = generate(
         scenario, system.agent_ids, system.frame_period, _bounds(system), [scenario.seed]
     )
-    rows = evaluate(simulate(system, designs, signals), thresholds, scenario)
+    rows = evaluate(simulate(system, designs, signals), thresholds)
     assert len(rows) == 9  # 3 gateways x 3 monitored agents
     for row in rows:
         assert row.onset is not None
@@ -50,7 +50,7 @@ def test_no_false_alarm_on_seeds_the_calibration_did_not_use(
         scenario, system.agent_ids, system.frame_period, _bounds(system), VALIDATION_SEEDS
     )
     result = simulate(system, designs, signals)
-    rows = evaluate(result, thresholds, scenario)
+    rows = evaluate(result, thresholds)
     assert len(rows) == 9 * len(VALIDATION_SEEDS)
     assert sum(r.false_alarms for r in rows) == 0
     # And the check has teeth: halving the thresholds makes the same runs alarm.
@@ -74,5 +74,5 @@ def test_no_false_alarm_on_seeds_the_calibration_did_not_use(
         duration=thresholds.duration,
         model_hash=thresholds.model_hash,
     )
-    assert sum(r.false_alarms for r in evaluate(result, tight, scenario)) > 0
+    assert sum(r.false_alarms for r in evaluate(result, tight)) > 0
     assert np.all(np.isfinite([g.upper for g in thresholds.gateways.values()]))

@@ -86,7 +86,7 @@ def scenario_run(
 ) -> tuple[Scenario, SimulationResult, list[Outcome]]:
     scenario = _compressed_scenario()
     result = _run(six, six_designs, scenario, [scenario.seed])
-    return scenario, result, evaluate(result, six_thresholds, scenario)
+    return scenario, result, evaluate(result, six_thresholds)
 
 
 # --- preset and topology ------------------------------------------------------------------------
@@ -222,7 +222,7 @@ def test_no_false_alarm_on_fresh_fault_free_seeds(
 ) -> None:
     scenario = calibration_scenario(_compressed_scenario(), 10.0)
     result = _run(six, six_designs, scenario, list(range(5000, 5005)))
-    rows = evaluate(result, six_thresholds, scenario)
+    rows = evaluate(result, six_thresholds)
     assert sum(r.false_alarms for r in rows) == 0
 
 
