@@ -396,6 +396,7 @@ class FrameCodec:
                 f" (one per state slot), got {mask.mask.bit_length()}"
             )
         fields.append(mask)
+        fields.append(self._field(message, "TestFailed"))
         return _Layout(
             message.name,
             message.frame_id,
@@ -588,6 +589,7 @@ class FrameCodec:
         alive: int,
         states: Mapping[int, int],
         fault_mask: int | None = None,
+        test_failed: int = 0,
     ) -> Encoded:
         """Encode ``GW_Status_<agent>``.
 
@@ -603,6 +605,9 @@ class FrameCodec:
         fault_mask
             Bit ``q-1`` set for each agent ``q`` in ``FAULT``. ``None`` derives it from
             ``states``; a given value must equal the derived one.
+        test_failed
+            Bit ``q-1`` set for each agent ``q`` whose per-cycle decision failed this cycle
+            (the states carry the confirmed verdicts).
 
         Returns
         -------
@@ -637,7 +642,7 @@ class FrameCodec:
                 layout.frame_id,
                 f"FaultMask: expected {derived:#08b} from the states, got {fault_mask:#08b}",
             )
-        return Encoded(self._pack(layout, [alive, cycle, *values, derived]), ())
+        return Encoded(self._pack(layout, [alive, cycle, *values, derived, test_failed]), ())
 
     def residual_capacity(self, agent: int) -> int:
         """How many residual components ``GW_Residual_<agent>`` holds (``R1..Rn``)."""
@@ -789,18 +794,24 @@ class FrameCodec:
     @staticmethod
     def _build_status(layout: _Layout, raws: list[int]) -> Frame:
         assert layout.agent is not None
-        values = raws[2:-1]
+        values = raws[2:-2]
+        mask, test_failed = raws[-2], raws[-1]
         derived = _fault_mask(layout.slots, values)
-        if raws[-1] != derived:
+        if mask != derived:
             raise BadFrameError(
                 "format",
                 layout.name,
                 layout.frame_id,
-                f"FaultMask: expected {derived:#08b} from the states, got {raws[-1]:#08b}",
+                f"FaultMask: expected {derived:#08b} from the states, got {mask:#08b}",
             )
         states = {q: _AGENT_STATE[v] for q, v in zip(layout.slots, values, strict=True)}
         return StatusFrame(
-            agent=layout.agent, cycle=raws[1], alive=raws[0], states=states, fault_mask=raws[-1]
+            agent=layout.agent,
+            cycle=raws[1],
+            alive=raws[0],
+            states=states,
+            fault_mask=mask,
+            test_failed=test_failed,
         )
 
     @staticmethod

@@ -87,6 +87,7 @@ class StatusFrame:
     alive: int
     states: dict[int, AgentState]
     fault_mask: int
+    test_failed: int = 0  # bit q-1: the per-cycle decision about agent q failed (not confirmed)
 
 
 @dataclass(frozen=True, slots=True)

@@ -148,7 +148,7 @@ def close_log(log: BusLogWriter | None, name: str = "") -> None:
 def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -> None:
     """The gateway's deadlines and start-up warm-up (``docs/timing.md``)."""
     same = " (as the gateway that ran live used)" if replay else ""
-    g = p.add_argument_group("deadlines and warm-up" + same)
+    g = p.add_argument_group("deadlines, warm-up and fault confirmation" + same)
     g.add_argument(
         "--deadline-cycles",
         type=int,
@@ -157,7 +157,7 @@ def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -
     )
     g.add_argument(
         "--deadline-ms",
-        type=_positive_ms,
+        type=ms_type(zero=False),
         default=None,
         help="... and within this many ms of its SYNC, on the frames' timestamps"
         " (default: deadline-cycles frame periods)",
@@ -169,16 +169,31 @@ def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -
         help="NOT_READY for at least this many cycles after the gateway starts (default 200);"
         " after a gap, and when it joins a running loop, the recovery bound decides",
     )
+    g.add_argument(
+        "--heal-ms",
+        type=ms_type(zero=True),
+        default=1000.0,
+        help="a confirmed FAULT is reported until the per-cycle decision has passed this long"
+        " on evaluated cycles (default 1000; 0: report the per-cycle decision itself, which"
+        " flickers on a jam); GW_Status TestFailed carries the per-cycle decision",
+    )
 
 
-def _positive_ms(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a number of ms > 0, got {text!r}")
-    return value
+def ms_type(*, zero: bool) -> Callable[[str], float]:
+    """An argparse type: a finite number of ms, > 0 (or >= 0 when ``zero``), else a usage
+    error that says so."""
+    bound = ">= 0" if zero else "> 0"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and (value >= 0 if zero else value > 0)):
+            raise argparse.ArgumentTypeError(f"expected a number of ms {bound}, got {text!r}")
+        return value
+
+    return parse
 
 
 def int_in(low: int, high: int) -> Callable[[str], int]:
@@ -200,7 +215,7 @@ def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConf
     """The :class:`MonitorConfig` of the options of :func:`add_monitor_arguments`."""
     ms = args.deadline_ms
     seconds = ms / 1e3 if ms is not None else args.deadline_cycles * frame_period
-    return MonitorConfig(args.deadline_cycles, args.warmup_cycles, seconds)
+    return MonitorConfig(args.deadline_cycles, args.warmup_cycles, seconds, args.heal_ms / 1e3)
 
 
 def add_realtime_argument(p: argparse.ArgumentParser) -> None:

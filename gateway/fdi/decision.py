@@ -1,4 +1,5 @@
-"""Threshold evaluation with persistence: the same logic live (per cycle) and offline (arrays).
+"""Threshold evaluation with persistence: the same logic live (per cycle) and offline (arrays),
+and the confirmation of a fault that the gateway reports (:class:`FaultConfirmation`).
 
 A component *exceeds* when ``r > upper`` or ``r < lower`` (the thresholds of equation (41)).
 An alarm is *raised* when at least ``k`` of the last ``n`` cycles exceeded and *cleared* when
@@ -80,3 +81,57 @@ class AlarmLatch:
         window = self._window
         self.state = (window >= self.persistence.k) | ((window != 0) & self.state)
         return np.array(self.state, dtype=bool)
+
+
+class FaultConfirmation:
+    """Diagnostic status per component in the sense of a DTC, modelled on the status bits of
+    ISO 14229-1: what the gateway reports as ``FAULT`` is the *confirmed* state, not the
+    per-cycle decision, so a persistent fault whose residual dips inside its band now and then
+    (a jam, whenever the command passes the jammed position) is reported without a break.
+
+    Per component, each cycle, given the per-cycle decision (the :class:`AlarmLatch`'s alarm)
+    and whether the component was evaluated:
+
+    * ``test_failed``: the decision failed this cycle (ISO bit 0, *testFailed*);
+    * ``failed_this_operation_cycle``: it failed on some cycle since the gateway started
+      (bit 1; a gateway's run is one operation cycle, so bit 2, *pendingDTC*, would be the
+      same and is not kept apart);
+    * ``confirmed``: set when the decision fails (its k-of-n persistence is the maturation),
+      and kept for ``heal_cycles`` evaluated cycles without a failure after the last one
+      (bit 3, *confirmedDTC*, with the healing counter ``passed``): healed on the next. A
+      cycle that is not evaluated (the source lost, or not ready) neither fails nor heals.
+
+    ``heal_cycles = 0`` reports the per-cycle decision itself.
+    """
+
+    TEST_FAILED = 0x01
+    TEST_FAILED_THIS_OPERATION_CYCLE = 0x02
+    CONFIRMED = 0x08
+
+    def __init__(self, components: int, heal_cycles: int) -> None:
+        if not (isinstance(heal_cycles, int) and heal_cycles >= 0):
+            raise ConfigError(f"heal_cycles: expected an integer >= 0, got {heal_cycles!r}")
+        self.heal_cycles = heal_cycles
+        self.test_failed = np.zeros(components, dtype=bool)
+        self.failed_this_operation_cycle = np.zeros(components, dtype=bool)
+        self.confirmed = np.zeros(components, dtype=bool)
+        self.passed = np.zeros(components, dtype=np.int64)  # evaluated cycles since a failure
+
+    def step(self, failed: NDArray[np.bool_], evaluated: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """One cycle: ``failed`` (the decision, for evaluated components) and ``evaluated``;
+        returns the confirmed state."""
+        fail = failed & evaluated
+        self.test_failed = fail
+        self.failed_this_operation_cycle |= fail
+        self.passed = np.where(fail, 0, self.passed + evaluated)
+        self.confirmed = fail | (self.confirmed & (self.passed <= self.heal_cycles))
+        return self.confirmed
+
+    def status(self) -> NDArray[np.uint8]:
+        """The status byte per component (the bits above)."""
+        return np.asarray(
+            self.test_failed * self.TEST_FAILED
+            + self.failed_this_operation_cycle * self.TEST_FAILED_THIS_OPERATION_CYCLE
+            + self.confirmed * self.CONFIRMED,
+            dtype=np.uint8,
+        )

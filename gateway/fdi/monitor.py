@@ -2,8 +2,10 @@
 
 ``GatewayMonitor`` aligns the frames of one cycle by their cycle counter, forms ``z_i``, steps
 the residual filter, evaluates the thresholds with persistence and decides, per monitored
-agent, one of ``OK``, ``FAULT``, ``COMM_LOST``, ``NOT_READY`` or ``DATA_INVALID``. It never
-imports ``can``, ``cantools`` or ``rerun``: the same object runs live, in replay and in tests.
+agent, one of ``OK``, ``FAULT``, ``COMM_LOST``, ``NOT_READY`` or ``DATA_INVALID``. ``FAULT``
+is the confirmed state (:class:`gateway.fdi.decision.FaultConfirmation`: held until the fault
+has healed); the per-cycle decision is the report's ``test_failed``. It never imports
+``can``, ``cantools`` or ``rerun``: the same object runs live, in replay and in tests.
 
 Timing is by the loop's SYNC (the FCC command): the position frame of cycle ``k`` must arrive
 before the command of cycle ``k + deadline_cycles`` and, when ``deadline_seconds`` is set,
@@ -33,7 +35,7 @@ from numpy.typing import NDArray
 
 from gateway.bus.protocol import AgentState, Counters
 from gateway.errors import ConfigError
-from gateway.fdi.decision import AlarmLatch, Persistence
+from gateway.fdi.decision import AlarmLatch, FaultConfirmation, Persistence
 from gateway.fdi.filter import ResidualFilter
 from gateway.fdi.recovery import Recovery
 from gateway.fdi.thresholds import GatewayThresholds, design_fingerprint
@@ -50,11 +52,15 @@ class MonitorConfig:
     ``warmup_cycles`` is the least time ``NOT_READY`` after the gateway starts (the recovery
     bound may ask for more when it starts mid-run); after a gap the bound alone decides.
     ``deadline_seconds`` (None: by cycles only) closes a cycle that long after its SYNC.
+    ``heal_seconds``: a confirmed fault stays ``FAULT`` until its per-cycle decision has passed
+    for this long on evaluated cycles (:class:`gateway.fdi.decision.FaultConfirmation`; 0: the
+    per-cycle decision itself).
     """
 
     deadline_cycles: int = 2
     warmup_cycles: int = 200
     deadline_seconds: float | None = None
+    heal_seconds: float = 1.0
 
     def __post_init__(self) -> None:
         d = self.deadline_seconds
@@ -68,6 +74,13 @@ class MonitorConfig:
             raise ConfigError(
                 f"warmup_cycles: expected an integer >= 0, got {self.warmup_cycles!r}"
             )
+        h = self.heal_seconds
+        if not (isinstance(h, (int, float)) and 0 <= h < float("inf")):
+            raise ConfigError(f"heal_seconds: expected a time >= 0 in s, got {h!r}")
+
+    def heal_cycles(self, period: float) -> int:
+        """``heal_seconds`` in whole cycles of ``period`` (rounded up)."""
+        return math.ceil(self.heal_seconds / period - 1e-9)
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,9 +93,10 @@ class CycleReport:
     positions: FloatArray
     z: FloatArray
     residual: FloatArray
-    states: tuple[AgentState, ...]
+    states: tuple[AgentState, ...]  # FAULT: the confirmed state
     changed: bool
     events: tuple[str, ...]
+    test_failed: int = 0  # bit q: the per-cycle decision about member q failed this cycle
 
     @property
     def fault_mask(self) -> int:
@@ -167,6 +181,7 @@ class GatewayMonitor:
         self._sync_time = math.nan  # its receive timestamp
         assert design.dt is not None  # the filter takes discrete designs only
         self._period = design.dt
+        self.confirmation = FaultConfirmation(m, self.config.heal_cycles(design.dt))
         self._latest = -np.inf  # the latest timestamp of a frame (the seconds deadline's clock)
         self.recovery = Recovery(design, thresholds, self.config.warmup_cycles)
         self._was_available = np.zeros(m, dtype=bool)
@@ -379,8 +394,9 @@ class GatewayMonitor:
         alarm = self.latch.step(exceed)
         self.recovery.observe(x, self.filter.x[0], u[0], ~exceed & ~alarm, self._all_available)
         self.recovery.evaluated()
-        states = [AgentState.FAULT if a else AgentState.OK for a in alarm.tolist()]
-        return self._report(cycle, p.timestamp, positions, z, r, states, [])
+        confirmed = self.confirmation.step(alarm, self._all_available)
+        states = [AgentState.FAULT if a else AgentState.OK for a in confirmed.tolist()]
+        return self._report(cycle, p.timestamp, positions, z, r, states, [], alarm)
 
     def _process(self, cycle: int, p: _Pending) -> CycleReport:
         if self._steady(p):
@@ -459,10 +475,12 @@ class GatewayMonitor:
         alarm = self.latch.step(exceed & evaluated)
         if u is not None:
             self.recovery.observe(x, x_next, u[0], evaluated & ~exceed & ~alarm, available)
+        alarm &= evaluated
+        confirmed = self.confirmation.step(alarm, evaluated)
         states = [
-            AgentState.FAULT if (evaluated[q] and alarm[q]) else s for q, s in enumerate(states)
+            AgentState.FAULT if (evaluated[q] and confirmed[q]) else s for q, s in enumerate(states)
         ]
-        return self._report(cycle, p.timestamp, positions, z, r, states, events)
+        return self._report(cycle, p.timestamp, positions, z, r, states, events, alarm)
 
     def _report(
         self,
@@ -473,8 +491,10 @@ class GatewayMonitor:
         r: FloatArray,
         states: list[AgentState],
         events: list[str],
+        failed: NDArray[np.bool_],
     ) -> CycleReport:
-        """The cycle's verdicts become the monitor's; a change to or from FAULT is an event."""
+        """The cycle's verdicts become the monitor's; a change to or from FAULT is an event.
+        ``failed``: the per-cycle decision (``test_failed``)."""
         new_states = tuple(states)
         changed = new_states != self._states
         if changed:
@@ -495,6 +515,7 @@ class GatewayMonitor:
             states=new_states,
             changed=changed,
             events=tuple(events),
+            test_failed=sum(1 << q for q, f in enumerate(failed.tolist()) if f),
         )
 
     @property

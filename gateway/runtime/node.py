@@ -199,7 +199,13 @@ class GatewayNode:
                     j: AgentState(int(s))
                     for j, s in zip(self.monitor.members, report.states, strict=True)
                 }
-                status = self.codec.encode_status(self.agent, report.counter, self.alive, states)
+                status = self.codec.encode_status(
+                    self.agent,
+                    report.counter,
+                    self.alive,
+                    states,
+                    test_failed=self._test_failed_slots(report),
+                )
                 out.append(status.message)
                 self.alive = self.codec.counters.alive.advance(self.alive)
                 if raised:
@@ -214,6 +220,14 @@ class GatewayNode:
                     ).message
                 )
         return out
+
+    def _test_failed_slots(self, report: CycleReport) -> int:
+        """The report's per-cycle failures (bit per member) as the status frame's slots (bit
+        ``j - 1`` for agent ``j``)."""
+        bits = report.test_failed
+        if not bits:
+            return 0
+        return sum(1 << (j - 1) for q, j in enumerate(self.monitor.members) if bits >> q & 1)
 
     def timing(self) -> TimingSummary:
         """The timing figures so far, with the monitor's deadline counts per source."""

@@ -119,7 +119,8 @@ class GatewayRecorder:
     """Live recording of one gateway: buffered per cycle, sent as columns every ``batch``.
 
     Entities (under ``/agent_<i>``): ``positions``, ``z``, ``residual``, ``threshold_upper``,
-    ``threshold_lower``, ``state`` (verdict codes, see the DBC), ``health/<source>`` (frames
+    ``threshold_lower``, ``state`` (verdict codes, see the DBC; ``FAULT`` is the confirmed
+    state), ``test_failed`` (1 where the per-cycle decision failed), ``health/<source>`` (frames
     received, missing, late, invalid) and ``bad_frames``; timelines ``cycle`` and
     ``bus_time`` (the SYNC frame's bus timestamp). Thresholds, health and bad frames are
     sampled every ``SLOW_EVERY`` cycles (they change slowly), the rest every cycle.
@@ -169,7 +170,7 @@ class GatewayRecorder:
         self.samples = 0
         base = f"/agent_{agent_id}"
         names = [f"agent {j}" for j in self.members]
-        for entity in ("residual", "z", "positions", "state"):
+        for entity in ("residual", "z", "positions", "state", "test_failed"):
             series_style(self.rec, f"{base}/{entity}", names)
         timing = f"/timing/agent_{agent_id}"
         for j in self.members:
@@ -186,6 +187,10 @@ class GatewayRecorder:
         row.setdefault("z", []).append(report.z)
         row.setdefault("positions", []).append(report.positions)
         row.setdefault("state", []).append(np.array([float(s) for s in report.states]))
+        failed = report.test_failed
+        row.setdefault("test_failed", []).append(
+            np.array([float(failed >> q & 1) for q in range(len(self.members))])
+        )
         if report.cycle % SLOW_EVERY == 0:
             self._slow_cycles.append(report.cycle)
             self._slow_times.append(report.timestamp)

@@ -80,6 +80,7 @@ LAYOUT: dict[str, tuple[int, str, int, dict[str, tuple[int, int, bool]]]] = {
                 "Cycle": (12, 12, False),
                 **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in range(1, 7)},
                 "FaultMask": (42, 6, False),
+                "TestFailed": (48, 6, False),
             },
         )
         for q in AGENTS
@@ -709,3 +710,16 @@ def test_bus_load_by_hand(codec: FrameCodec) -> None:
         bus_load(fast, 0)
     with pytest.raises(ConfigError):
         bus_load({0x100: -1.0}, 1_000_000)
+
+
+def test_status_carries_the_per_cycle_decision_in_test_failed(
+    codec: FrameCodec, db: cantools.database.can.Database
+) -> None:
+    states = {1: AgentState.FAULT, 2: AgentState.OK, 3: AgentState.FAULT}
+    for test_failed in (0, 0b001, 0b100, 0b111, 0b111111):
+        encoded = codec.encode_status(2, 7, 3, states, test_failed=test_failed)
+        frame = codec.decode(encoded.message)
+        assert isinstance(frame, StatusFrame)
+        assert (frame.test_failed, frame.fault_mask) == (test_failed, 0b101)
+        decoded = reference(db, 0x122, encoded.message.data)
+        assert (decoded["TestFailed"], decoded["FaultMask"]) == (test_failed, 0b101)

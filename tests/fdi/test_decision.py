@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from gateway.errors import ConfigError
-from gateway.fdi.decision import AlarmLatch, Persistence, alarms, exceedances
+from gateway.fdi.decision import (
+    AlarmLatch,
+    FaultConfirmation,
+    Persistence,
+    alarms,
+    exceedances,
+)
 
 
 def test_k_of_n_raise_and_clear_by_hand() -> None:
@@ -44,3 +50,58 @@ def test_exceedances_two_sided() -> None:
 def test_bad_persistence() -> None:
     with pytest.raises(ConfigError, match="1 <= k <= n"):
         Persistence(4, 3)
+
+
+def _confirm(
+    heal: int, failed: str, evaluated: str | None = None
+) -> tuple[str, list[int], FaultConfirmation]:
+    """One component through ``FaultConfirmation``: ``failed`` and ``evaluated`` as strings of
+    0/1 per cycle (evaluated: every cycle by default); the confirmed states as such a string,
+    and the status byte of each cycle."""
+    c = FaultConfirmation(1, heal)
+    out, status = "", []
+    for k, f in enumerate(failed):
+        e = evaluated[k] if evaluated is not None else "1"
+        out += "1" if c.step(np.array([f == "1"]), np.array([e == "1"]))[0] else "0"
+        status.append(int(c.status()[0]))
+    return out, status, c
+
+
+def test_a_confirmed_fault_holds_until_it_has_passed_for_the_heal_time() -> None:
+    # Dips of 1 and 2 passing cycles inside the fault; kept for 3 passing cycles, then healed.
+    assert _confirm(3, "0011010011000000")[0] == "0011111111111000"
+    # heal 0: the per-cycle decision itself.
+    assert _confirm(0, "0011010011000000")[0] == "0011010011000000"
+
+
+def test_a_cycle_not_evaluated_neither_fails_nor_heals() -> None:
+    # Failed at cycles 1 and 6; cycles 2-5 not evaluated (the source lost) do not heal; the
+    # evaluated passing cycles 7, 8 and 9 keep it; healed at 10. A failure reported on a cycle
+    # that was not evaluated does not count.
+    confirmed, _, c = _confirm(3, "01000010000", "11000011111")
+    assert confirmed == "01111111110"
+    assert int(c.passed[0]) == 4
+    assert _confirm(3, "0010", "1100")[0] == "0000"
+
+
+def test_the_status_byte_has_the_iso_14229_bits() -> None:
+    _, status, _ = _confirm(2, "010000")
+    failed, this_cycle, confirmed = (
+        FaultConfirmation.TEST_FAILED,
+        FaultConfirmation.TEST_FAILED_THIS_OPERATION_CYCLE,
+        FaultConfirmation.CONFIRMED,
+    )
+    assert (failed, this_cycle, confirmed) == (0x01, 0x02, 0x08)
+    assert status == [
+        0,
+        failed | this_cycle | confirmed,
+        this_cycle | confirmed,
+        this_cycle | confirmed,
+        this_cycle,  # healed after 2 passing cycles; failed this operation cycle stays
+        this_cycle,
+    ]
+
+
+def test_a_negative_heal_time_is_refused() -> None:
+    with pytest.raises(ConfigError, match="heal_cycles: expected an integer >= 0, got -1"):
+        FaultConfirmation(1, -1)

@@ -10,13 +10,11 @@ import itertools
 import threading
 from pathlib import Path
 
-import can
-import cantools
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
+from status_tap import StatusTap
 
-from gateway.bus.codec import default_dbc_path
 from gateway.fdi.monitor import MonitorConfig
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
@@ -24,37 +22,6 @@ from gateway.runtime.rig import build_and_run
 from gateway.sim.scenario import FaultSpec, Scenario
 from gateway.synthesis.design import FilterDesign
 from sim_ecus.nodes import EcuFaults
-
-STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID"}
-
-
-class Tap:
-    """An independent bus node: keeps every frame and decodes the status frames with cantools."""
-
-    def __init__(self) -> None:
-        self.db = cantools.database.load_file(str(default_dbc_path()), strict=True)
-        self.frames: list[can.Message] = []
-
-    def on_message(self, msg: can.Message) -> list[can.Message]:
-        self.frames.append(msg)
-        return []
-
-    def states(self, gateway: int, agent: int) -> list[tuple[int, str]]:
-        """(cycle, state) of every status frame of ``gateway`` about ``agent`` (unwrapped)."""
-        message = self.db.get_message_by_name(f"GW_Status_{gateway}")
-        out: list[tuple[int, str]] = []
-        base = last = 0
-        for msg in self.frames:
-            if msg.arbitration_id != message.frame_id:
-                continue
-            signals = message.decode(msg.data, decode_choices=False)
-            cycle = base + int(signals["Cycle"])
-            if cycle < last:
-                base += 4096
-                cycle += 4096
-            last = cycle
-            out.append((cycle, STATE[int(signals[f"State_A{agent}"])]))
-        return out
 
 
 def _first(history: list[tuple[int, str]], state: str, after: int = 0) -> int | None:
@@ -67,8 +34,8 @@ def _run(
     thresholds: Thresholds,
     scenario: Scenario,
     **kwargs: object,
-) -> tuple[object, Tap]:
-    tap = Tap()
+) -> tuple[object, StatusTap]:
+    tap = StatusTap()
     run = build_and_run(
         system,
         designs,

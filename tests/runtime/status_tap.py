@@ -1,0 +1,46 @@
+"""A bus node for the tests: keeps every frame and decodes the gateways' status frames with
+cantools from the DBC (not with the project's codec, and not from the gateways' internals)."""
+
+from __future__ import annotations
+
+import can
+import cantools
+
+from gateway.bus.codec import default_dbc_path
+
+STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID"}
+
+
+class StatusTap:
+    """Listener of an embedded run (``build_and_run(listeners=[tap])``)."""
+
+    def __init__(self) -> None:
+        self.db = cantools.database.load_file(str(default_dbc_path()), strict=True)
+        self.frames: list[can.Message] = []
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        self.frames.append(msg)
+        return []
+
+    def history(self, gateway: int, agent: int) -> list[tuple[int, str, bool]]:
+        """``(cycle, State_A<agent>, TestFailed bit of agent)`` of every status frame of
+        ``gateway``, the cycle unwrapped."""
+        message = self.db.get_message_by_name(f"GW_Status_{gateway}")
+        out: list[tuple[int, str, bool]] = []
+        base = last = 0
+        for msg in self.frames:
+            if msg.arbitration_id != message.frame_id:
+                continue
+            signals = message.decode(msg.data, decode_choices=False)
+            cycle = base + int(signals["Cycle"])
+            if cycle < last:
+                base += 4096
+                cycle += 4096
+            last = cycle
+            failed = bool(int(signals["TestFailed"]) >> (agent - 1) & 1)
+            out.append((cycle, STATE[int(signals[f"State_A{agent}"])], failed))
+        return out
+
+    def states(self, gateway: int, agent: int) -> list[tuple[int, str]]:
+        """``(cycle, state)`` of every status frame of ``gateway`` about ``agent``."""
+        return [(cycle, state) for cycle, state, _ in self.history(gateway, agent)]
