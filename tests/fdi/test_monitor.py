@@ -185,7 +185,7 @@ class Drive:
         return next(f for f, rs in self.returned if any(r.cycle == first + cycle for r in rs))
 
 
-MonitorFactory = Callable[[], GatewayMonitor]
+MonitorFactory = Callable[..., GatewayMonitor]
 
 
 @pytest.fixture(scope="module")
@@ -217,12 +217,14 @@ def warmup(request: pytest.FixtureRequest) -> int:
 def make_monitor(
     designs: dict[int, FilterDesign], thresholds: Thresholds, warmup: int
 ) -> MonitorFactory:
-    def make() -> GatewayMonitor:
+    def make(heal_seconds: float = 1.0) -> GatewayMonitor:
         return GatewayMonitor(
             designs[GATEWAY],
             thresholds.gateways[GATEWAY],
             thresholds.persistence,
-            MonitorConfig(deadline_cycles=DEADLINE, warmup_cycles=warmup),
+            MonitorConfig(
+                deadline_cycles=DEADLINE, warmup_cycles=warmup, heal_seconds=heal_seconds
+            ),
             counters=COUNTERS,
         )
 
@@ -655,20 +657,29 @@ def test_large_position_offset_is_fault_after_persistence_for_that_agent_only(
         assert events == [f"agent {agent}: OK -> FAULT (cycle {raised})"], case
 
 
-def test_fault_is_forgotten_while_frames_are_lost(
+def _offset_from_cycle_1_and_one_frame_lost(
+    designs: Mapping[int, FilterDesign], thresholds: Thresholds
+) -> Script:
+    """Agent 3's position is offset from cycle 1 on, and its frame of cycle SPOILT is lost."""
+    offset = _offset(designs, thresholds, 3)
+    changes: dict[Frame, list[Frame]] = {
+        Position(3, k): [Position(3, k, offset=offset)] for k in range(1, CYCLES)
+    }
+    changes[Position(3, SPOILT)] = []
+    return edit(nominal(), changes)
+
+
+def test_the_decision_is_forgotten_while_frames_are_lost(
     make_monitor: MonitorFactory,
     designs: dict[int, FilterDesign],
     thresholds: Thresholds,
     trajectory: Trajectory,
     warmup: int,
 ) -> None:
-    # Agent 3's position is offset from cycle 1 on, and its frame of cycle SPOILT is lost.
-    offset = _offset(designs, thresholds, 3)
-    changes: dict[Frame, list[Frame]] = {
-        Position(3, k): [Position(3, k, offset=offset)] for k in range(1, CYCLES)
-    }
-    changes[Position(3, SPOILT)] = []
-    run = drive(make_monitor(), trajectory, edit(nominal(), changes))
+    # Without confirmation (heal 0) the verdict is the k-of-n decision, whose latch restarts
+    # after the gap.
+    script = _offset_from_cycle_1_and_one_frame_lost(designs, thresholds)
+    run = drive(make_monitor(heal_seconds=0.0), trajectory, script)
     k = thresholds.persistence.k
     raised = max(1, warmup) + k - 1
     wait = run.waits()[3]  # the fault's corrections are not counted as healthy ones: short
@@ -690,4 +701,40 @@ def test_fault_is_forgotten_while_frames_are_lost(
         f"agent 3: frames back after 1 cycles, NOT_READY for {wait} (recovery bound)"
         f" (cycle {SPOILT + 1})",
         f"agent 3: OK -> FAULT (cycle {again})",
+    ]
+    assert [r.test_failed for r in run.reports[again - 1 : again + 1]] == [0, 0b100]
+
+
+def test_a_confirmed_fault_is_remembered_while_frames_are_lost(
+    make_monitor: MonitorFactory,
+    designs: dict[int, FilterDesign],
+    thresholds: Thresholds,
+    trajectory: Trajectory,
+    warmup: int,
+) -> None:
+    # With confirmation (the default, 1 s of healing) the gap neither fails nor heals: the
+    # fault is FAULT again on the first cycle evaluated after the gap, while the decision
+    # (test_failed) counts its k cycles afresh.
+    script = _offset_from_cycle_1_and_one_frame_lost(designs, thresholds)
+    run = drive(make_monitor(), trajectory, script)
+    k = thresholds.persistence.k
+    raised = max(1, warmup) + k - 1
+    wait = run.waits()[3]
+    back = SPOILT + 1 + wait
+    assert run.verdicts == verdicts(
+        (warmup, "NNN"),
+        (raised - warmup, "OOO"),
+        (SPOILT - raised, "OOF"),
+        (1, "OOC"),
+        (wait, "OON"),
+        (CYCLES - back, "OOF"),
+    )
+    failed = [r.test_failed for r in run.reports[back : back + k]]
+    assert failed == [0] * (k - 1) + [0b100]
+    before = "NOT_READY" if wait else "COMM_LOST"
+    events = [e for r in run.reports for e in r.events if "FAULT" in e]
+    assert events == [
+        f"agent 3: OK -> FAULT (cycle {raised})",
+        f"agent 3: FAULT -> COMM_LOST (cycle {SPOILT})",
+        f"agent 3: {before} -> FAULT (cycle {back})",
     ]
