@@ -116,15 +116,20 @@ class FaultConfirmation:
         self.failed_this_operation_cycle = np.zeros(components, dtype=bool)
         self.confirmed = np.zeros(components, dtype=bool)
         self.passed = np.zeros(components, dtype=np.int64)  # evaluated cycles since a failure
+        self._any_confirmed = False
 
     def step(self, failed: NDArray[np.bool_], evaluated: NDArray[np.bool_]) -> NDArray[np.bool_]:
         """One cycle: ``failed`` (the decision, for evaluated components) and ``evaluated``;
         returns the confirmed state."""
         fail = failed & evaluated
         self.test_failed = fail
+        if not self._any_confirmed and not fail.any():  # the common cycle: nothing to keep
+            self.passed += evaluated
+            return self.confirmed
         self.failed_this_operation_cycle |= fail
         self.passed = np.where(fail, 0, self.passed + evaluated)
         self.confirmed = fail | (self.confirmed & (self.passed <= self.heal_cycles))
+        self._any_confirmed = bool(self.confirmed.any())
         return self.confirmed
 
     def status(self) -> NDArray[np.uint8]:

@@ -125,6 +125,11 @@ class _Pending:
     invalid: set[int] = field(default_factory=set)
 
 
+def _bits(flags: NDArray[np.bool_]) -> int:
+    """Bit ``q`` set where ``flags[q]``."""
+    return sum(1 << q for q, f in enumerate(flags.tolist()) if f)
+
+
 LATE_HISTORY = 8  # cycles back a late position frame still corrects the filter
 
 
@@ -515,7 +520,7 @@ class GatewayMonitor:
             states=new_states,
             changed=changed,
             events=tuple(events),
-            test_failed=sum(1 << q for q, f in enumerate(failed.tolist()) if f),
+            test_failed=_bits(failed) if failed.any() else 0,
         )
 
     @property
