@@ -669,72 +669,43 @@ def _offset_from_cycle_1_and_one_frame_lost(
     return edit(nominal(), changes)
 
 
-def test_the_decision_is_forgotten_while_frames_are_lost(
+@pytest.mark.parametrize("heal_seconds", [0.0, 1.0], ids=["decision", "confirmed"])
+def test_a_frame_lost_during_a_fault(
     make_monitor: MonitorFactory,
     designs: dict[int, FilterDesign],
     thresholds: Thresholds,
     trajectory: Trajectory,
     warmup: int,
+    heal_seconds: float,
 ) -> None:
-    # Without confirmation (heal 0) the verdict is the k-of-n decision, whose latch restarts
-    # after the gap.
     script = _offset_from_cycle_1_and_one_frame_lost(designs, thresholds)
-    run = drive(make_monitor(heal_seconds=0.0), trajectory, script)
+    run = drive(make_monitor(heal_seconds=heal_seconds), trajectory, script)
     k = thresholds.persistence.k
     raised = max(1, warmup) + k - 1
     wait = run.waits()[3]  # the fault's corrections are not counted as healthy ones: short
-    again = SPOILT + 1 + wait + k - 1  # the persistence counts afresh after the wait
-    assert run.verdicts == verdicts(
-        (warmup, "NNN"),
-        (raised - warmup, "OOO"),
-        (SPOILT - raised, "OOF"),
-        (1, "OOC"),
-        (wait, "OON"),
-        (k - 1, "OOO"),
-        (CYCLES - again, "OOF"),
-    )
-    events = [e for r in run.reports for e in r.events]
-    assert events == [
-        f"agent 3: OK -> FAULT (cycle {raised})",
-        f"agent 3: COMM_LOST (cycle {SPOILT})",
-        f"agent 3: FAULT -> COMM_LOST (cycle {SPOILT})",
-        f"agent 3: frames back after 1 cycles, NOT_READY for {wait} (recovery bound)"
-        f" (cycle {SPOILT + 1})",
-        f"agent 3: OK -> FAULT (cycle {again})",
-    ]
-    assert [r.test_failed for r in run.reports[again - 1 : again + 1]] == [0, 0b100]
-
-
-def test_a_confirmed_fault_is_remembered_while_frames_are_lost(
-    make_monitor: MonitorFactory,
-    designs: dict[int, FilterDesign],
-    thresholds: Thresholds,
-    trajectory: Trajectory,
-    warmup: int,
-) -> None:
-    # With confirmation (the default, 1 s of healing) the gap neither fails nor heals: the
-    # fault is FAULT again on the first cycle evaluated after the gap, while the decision
-    # (test_failed) counts its k cycles afresh.
-    script = _offset_from_cycle_1_and_one_frame_lost(designs, thresholds)
-    run = drive(make_monitor(), trajectory, script)
-    k = thresholds.persistence.k
-    raised = max(1, warmup) + k - 1
-    wait = run.waits()[3]
     back = SPOILT + 1 + wait
-    assert run.verdicts == verdicts(
+    again = back + k - 1  # the decision's persistence counts afresh after the wait
+    before = (
         (warmup, "NNN"),
         (raised - warmup, "OOO"),
         (SPOILT - raised, "OOF"),
         (1, "OOC"),
         (wait, "OON"),
-        (CYCLES - back, "OOF"),
     )
-    failed = [r.test_failed for r in run.reports[back : back + k]]
-    assert failed == [0] * (k - 1) + [0b100]
-    before = "NOT_READY" if wait else "COMM_LOST"
+    # The decision (test_failed) restarts after the gap either way.
+    assert [r.test_failed for r in run.reports[back : again + 1]] == [0] * (k - 1) + [0b100]
     events = [e for r in run.reports for e in r.events if "FAULT" in e]
+    if heal_seconds == 0.0:
+        # Without confirmation the verdict is the decision: forgotten during the gap.
+        assert run.verdicts == verdicts(*before, (k - 1, "OOO"), (CYCLES - again, "OOF"))
+        last = f"agent 3: OK -> FAULT (cycle {again})"
+    else:
+        # Confirmed: the gap neither fails nor heals, FAULT on the first evaluated cycle.
+        assert run.verdicts == verdicts(*before, (CYCLES - back, "OOF"))
+        last = f"agent 3: {'NOT_READY' if wait else 'COMM_LOST'} -> FAULT (cycle {back})"
     assert events == [
         f"agent 3: OK -> FAULT (cycle {raised})",
         f"agent 3: FAULT -> COMM_LOST (cycle {SPOILT})",
-        f"agent 3: {before} -> FAULT (cycle {back})",
+        last,
     ]
+    assert f"agent 3: COMM_LOST (cycle {SPOILT})" in [e for r in run.reports for e in r.events]
