@@ -172,7 +172,7 @@ def _print_summary(
     for i, g in gateways.items():
         print(
             f"gateway {i}: {g.reports} cycles, bad frames {g.counters.bad or 0},"
-            f" events: {'; '.join(g.events) or 'none'}"
+            f" events: {'; '.join(g.events.lines()) or 'none'}"
         )
     if recordings:
         print(

@@ -102,7 +102,8 @@ def _summary(node: GatewayNode, record: str | None) -> None:
         f" { {s: v.reordered for s, v in h.items()} }",
         file=sys.stderr,
     )
-    for event in node.events:  # every one: the log is where a rig engineer reads them
+    # The log is where a rig engineer reads them: all that were kept (EventLog).
+    for event in node.events.lines():
         print(f"{name}: {event}", file=sys.stderr)
     timing = node.timing()
     for line in timing_lines(name, timing):

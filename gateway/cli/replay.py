@@ -118,8 +118,8 @@ def _do_replay(args: argparse.Namespace) -> int:
     for i, g in gateways.items():
         print(
             f"gateway {i}: {g.reports} cycles, bad frames {g.counters.bad or 0},"
-            f" foreign frames {g.counters.foreign}, events: {len(g.events)}"
-            + (f" (first: {g.events[0]})" if g.events else "")
+            f" foreign frames {g.counters.foreign}, events: {g.events.total}"
+            + (f" (first: {g.events.head[0]})" if g.events.head else "")
         )
     if args.record:
         print(f"recordings: rerun {args.record}/*.rrd")

@@ -18,7 +18,8 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from types import FrameType
 from typing import Protocol
@@ -76,6 +77,47 @@ def decoded(codec: FrameCodec, msg: can.Message) -> tuple[Frame | None, FrameErr
         return None, exc
 
 
+class EventLog:
+    """A gateway's events, bounded: the first ``head`` and the latest ``tail`` are kept, the
+    ones between only counted (what explains a verdict is where a trouble began and how it
+    ended; a run of hours at 1 % bad frames would otherwise keep every one, ~100 B each).
+    """
+
+    def __init__(self, head: int = 200, tail: int = 2000) -> None:
+        self._head_size = head
+        self.head: list[str] = []
+        self.tail: deque[str] = deque(maxlen=tail)
+        self.total = 0
+
+    def append(self, event: str) -> None:
+        self.total += 1
+        if len(self.head) < self._head_size:
+            self.head.append(event)
+        else:
+            self.tail.append(event)
+
+    def extend(self, events: Iterable[str]) -> None:
+        for event in events:
+            self.append(event)
+
+    @property
+    def dropped(self) -> int:
+        """Events counted but not kept."""
+        return self.total - len(self.head) - len(self.tail)
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self.head
+        yield from self.tail
+
+    def __len__(self) -> int:
+        return len(self.head) + len(self.tail)
+
+    def lines(self) -> list[str]:
+        """Every kept event, with a line where some were not kept."""
+        gap = [f"... {self.dropped} events not kept ..."] if self.dropped else []
+        return [*self.head, *gap, *self.tail]
+
+
 class GatewayNode:
     """Decodes frames, feeds the :class:`GatewayMonitor`, encodes its status frames.
 
@@ -113,7 +155,7 @@ class GatewayNode:
         self.counters = FrameCounters()
         self.alive = 0
         self.reports = 0
-        self.events: list[str] = []
+        self.events = EventLog()
         self._source_of = {codec.frame_id("command"): COMMAND}
         for j in monitor.members:
             self._source_of[codec.frame_id("position", j)] = j
