@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from gateway.errors import ConfigError
 from gateway.model.agents import FloatArray
+from gateway.sim.outcome import rising_edges
 
 NONE = "none"
 
@@ -74,8 +75,7 @@ def fault_outcomes(
 
 def alarm_onsets(alarm: NDArray[np.bool_]) -> int:
     """Number of rising edges of ``alarm`` along axis 0 (an alarm up at cycle 0 counts)."""
-    before = np.concatenate([np.zeros_like(alarm[:1]), alarm[:-1]], axis=0)
-    return int(np.sum(alarm & ~before))
+    return int(np.sum(rising_edges(alarm)))
 
 
 @dataclass(frozen=True, slots=True)

@@ -48,10 +48,16 @@ class Outcome:
         return self.detected_at - self.onset
 
 
+def rising_edges(alarm: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Where an alarm rises, along axis 0 (an alarm up at cycle 0 rises there)."""
+    before = np.concatenate([np.zeros_like(alarm[:1]), alarm[:-1]], axis=0)
+    return np.asarray(alarm & ~before)
+
+
 def false_alarm_cycles(alarm: NDArray[np.bool_], healthy: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """The cycles of the alarm episodes (maximal runs of a 1-D ``alarm``) that rose while the
     agent was ``healthy``; an episode that rose during a fault is that fault's until it drops."""
-    rising = alarm & ~np.concatenate([[False], alarm[:-1]])
+    rising = rising_edges(alarm)
     episode = np.cumsum(rising)  # 0 before the first episode
     rose_healthy = np.concatenate([[False], healthy[rising]])
     return np.asarray(alarm & rose_healthy[episode])
@@ -120,8 +126,7 @@ def outcomes(
             )
             for q, j in enumerate(gateway_members):
                 a = gateway_alarm[:, run, q]
-                rising = a & ~np.concatenate([[False], a[:-1]])
-                false_alarms = int(np.sum(rising & healthy[:, q]))
+                false_alarms = int(np.sum(rising_edges(a) & healthy[:, q]))
                 intervals = fault_intervals(~healthy[:, q])
                 onset: float | None = None
                 detected: float | None = None

@@ -163,6 +163,8 @@ class GatewayRecorder:
         self._rows: dict[str, list[FloatArray]] = {}
         self._cycles: list[int] = []
         self._times: list[float] = []
+        self._failed: list[int] = []  # CycleReport.test_failed per buffered cycle
+        self._bit_index = np.arange(len(self.members), dtype=np.int64)
         # Thresholds, health counters and bad frames change slowly: every SLOW_EVERY cycles.
         self._slow: dict[str, list[FloatArray]] = {}
         self._slow_cycles: list[int] = []
@@ -187,10 +189,7 @@ class GatewayRecorder:
         row.setdefault("z", []).append(report.z)
         row.setdefault("positions", []).append(report.positions)
         row.setdefault("state", []).append(np.array([float(s) for s in report.states]))
-        failed = report.test_failed
-        row.setdefault("test_failed", []).append(
-            np.array([float(failed >> q & 1) for q in range(len(self.members))])
-        )
+        self._failed.append(report.test_failed)
         if report.cycle % SLOW_EVERY == 0:
             self._slow_cycles.append(report.cycle)
             self._slow_times.append(report.timestamp)
@@ -238,6 +237,10 @@ class GatewayRecorder:
             )
 
     def flush(self) -> None:
+        if self._failed:  # the per-cycle decision's bits, unpacked once per batch
+            bits = np.array(self._failed, dtype=np.int64)[:, None] >> self._bit_index & 1
+            self._rows["test_failed"] = list(bits.astype(np.float64))
+            self._failed = []
         self._send(self._cycles, self._times, self._rows)
         self._send(self._slow_cycles, self._slow_times, self._slow)
         self._rows, self._cycles, self._times = {}, [], []
