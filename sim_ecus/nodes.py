@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gateway.bus.codec import FrameCodec
+from gateway.bus.e2e import E2EStatus, SequenceReceiver
 from gateway.bus.frames import CommandFrame
 from gateway.bus.protocol import EcuStatus
 from gateway.errors import FrameError
@@ -96,7 +97,8 @@ class EcuNode:
         self.alive = 0
         self.cycle: int | None = None
         self.saturated = 0
-        self.bad_commands = 0
+        self.bad_commands = 0  # commands that failed their CRC/length/range checks
+        self.sync_check = SequenceReceiver(codec.counters)  # refused: out of sequence
         self.last_activity: float | None = None  # monotonic time of the last command
 
     def _unwrap(self, counter: int) -> int:
@@ -119,8 +121,14 @@ class EcuNode:
     def on_command(self, frame: CommandFrame) -> list[can.Message]:
         self.last_activity = time.monotonic()
         cycle = self._unwrap(frame.cycle)
-        if self.cycle is not None and cycle <= self.cycle:
-            return []  # a repeated command: the actuator has already stepped on it
+        status = self.sync_check.check(cycle, frame.alive)
+        if status in (E2EStatus.REPEATED, E2EStatus.BEHIND, E2EStatus.WRONG_SEQUENCE):
+            # repeated or old: the actuator has already stepped on it; out of sequence (a
+            # forged or garbled command with a valid CRC): not the loop's, ignored
+            return []
+        if status is E2EStatus.RESYNC:
+            assert self.sync_check.cycle is not None
+            cycle = self.sync_check.cycle  # the FCC restarted, or this ECU missed many commands
         if self.cycle is None and self.resume_commands is not None:
             for past in range(min(cycle, self.resume_commands.shape[0])):
                 u_past = self.resume_commands[past : past + 1]

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from gateway.bus.e2e import E2EState, E2EStatus, SequenceReceiver, SequenceWindow
 from gateway.bus.protocol import AgentState, Counters
 from gateway.errors import ConfigError
 from gateway.fdi.decision import AlarmLatch, FaultConfirmation, Persistence
@@ -155,6 +156,7 @@ class GatewayMonitor:
         config: MonitorConfig | None = None,
         *,
         counters: Counters,
+        sync_window: SequenceWindow | None = None,
     ) -> None:
         if thresholds.design_fingerprint != design_fingerprint(design):
             raise ConfigError(
@@ -184,6 +186,8 @@ class GatewayMonitor:
         self._next = 0  # next cycle to process
         self._sync: int | None = None  # latest SYNC cycle (unwrapped)
         self._sync_time = math.nan  # its receive timestamp
+        self.sync_check = SequenceReceiver(counters, sync_window)
+        self._notes: list[str] = []  # events between cycles, told with the next cycle's
         assert design.dt is not None  # the filter takes discrete designs only
         self._period = design.dt
         self.confirmation = FaultConfirmation(m, self.config.heal_cycles(design.dt))
@@ -223,11 +227,35 @@ class GatewayMonitor:
     def on_command(
         self, counter: int, alive: int, commands: dict[int, float], timestamp: float
     ) -> list[CycleReport]:
-        """The SYNC of cycle ``counter``: opens it and closes overdue cycles."""
+        """The SYNC of cycle ``counter``: opens it and closes overdue cycles.
+
+        A SYNC out of sequence (:class:`gateway.bus.e2e.SequenceReceiver`: its cycle too far
+        from the latest SYNC's, or its alive counter disagreeing) is refused: it opens nothing
+        and moves nothing, and counts as a counter jump of the command.
+        """
         if self._sync is None:
             self._sync = counter
             self._next = counter
         cycle = self._unwrap_sync(counter, timestamp)
+        was = self.sync_check.state
+        status = self.sync_check.check(cycle, alive)
+        if status is E2EStatus.WRONG_SEQUENCE:
+            self.health[COMMAND].counter_jumps += 1
+            if was is not E2EState.INVALID:
+                self._notes.append(
+                    f"SYNC refused: counter {counter}, alive {alive} out of sequence after"
+                    f" counter {self.counters.cycle.wrap(self._sync)} (cycle {self._next})"
+                )
+            if self._next <= cycle <= self._sync + self.sync_check.window.max_delta:
+                # a cycle within reach, with a bad alive counter: that cycle's SYNC is invalid
+                pending = self._pending.setdefault(cycle, _Pending(timestamp))
+                pending.invalid.add(COMMAND)
+                return self._drain()
+            return []
+        if status is E2EStatus.RESYNC:
+            cycle = self._resync(counter)
+        elif was is E2EState.INVALID and status in (E2EStatus.OK, E2EStatus.OK_SOME_LOST):
+            self._notes.append(f"SYNC back in sequence at counter {counter} (cycle {cycle})")
         if cycle < self._next or (cycle in self._pending and self._pending[cycle].command):
             self.health[COMMAND].late += 1  # a repeated or old SYNC: not a new cycle
             return []
@@ -242,6 +270,24 @@ class GatewayMonitor:
         else:
             pending.invalid.add(COMMAND)
         return self._drain()
+
+    def _resync(self, counter: int) -> int:
+        """The SYNCs refused in a row ran in sequence: follow them from ``counter`` on (the FCC
+        restarted, or this gateway missed more SYNCs than the window). Numbered after every
+        cycle already opened; the cycles between are closed as lost."""
+        cycle = self.sync_check.cycle
+        assert cycle is not None
+        modulo = self.counters.cycle.modulo
+        if cycle < self._next:
+            cycle += -(-(self._next - cycle) // modulo) * modulo
+            self.sync_check.renumber(cycle)
+        health = self.health[COMMAND]
+        health.last_alive = health.last_cycle = None  # the alive check starts again here
+        self._notes.append(
+            f"SYNC re-synchronised: following counter {counter} after"
+            f" {self.sync_check.window.resync_frames - 1} refused in sequence (cycle {cycle})"
+        )
+        return cycle
 
     def on_position(
         self, agent: int, counter: int, alive: int, position: float, timestamp: float
@@ -500,6 +546,9 @@ class GatewayMonitor:
     ) -> CycleReport:
         """The cycle's verdicts become the monitor's; a change to or from FAULT is an event.
         ``failed``: the per-cycle decision (``test_failed``)."""
+        if self._notes:
+            events = [*self._notes, *events]
+            self._notes.clear()
         new_states = tuple(states)
         changed = new_states != self._states
         if changed:

@@ -592,12 +592,14 @@ ALIVE = [
         "ONO",
         0,
     ),
+    # A SYNC whose alive counter jumped is refused (it does not become the reference of the
+    # next one): its cycle only is DATA_INVALID, and the next SYNC is in sequence again.
     (
         "command-jumps",
         {Sync(SPOILT): [Sync(SPOILT, alive=_alive(SPOILT, 5))]},
-        [(2, "DDD")],
+        [(1, "DDD")],
         "NNN",
-        2,
+        1,
     ),
 ]
 
@@ -617,6 +619,78 @@ def test_alive_counter_jump_is_data_invalid(
         assert sum(h.counter_jumps for h in run.monitor.health.values()) == jumps, case
         reordered = sum(h.reordered for h in run.monitor.health.values())
         assert reordered == case.startswith("reordered"), case
+
+
+# --- the SYNC's sequence check ----------------------------------------------------------------
+# A CRC-valid FCC_Command that does not follow the loop's (forged, or random junk that passed the
+# 8-bit CRC: 1 in 256): (case, the forged SYNC's cycle, its alive counter, the cycle the
+# gateway blames for it or None). It comes between the SYNC of SPOILT and that cycle's positions.
+FORGED = [
+    # far ahead, the alive counter agreeing with the cycle: it used to open ~2,000 phantom
+    # cycles in one call (each COMM_LOST) and leave the real SYNCs "late" for 2 s
+    ("2047-ahead", SPOILT + 2047, _alive(SPOILT + 2047), None),
+    ("16-ahead", SPOILT + 16, _alive(SPOILT + 16), None),  # just outside the window
+    ("2000-behind", SPOILT - 2000, _alive(SPOILT - 2000), None),
+    # within the window, its alive counter not explained by the cycles: that cycle's SYNC is
+    # invalid (the real one may still come: the cycle is DATA_INVALID all the same)
+    ("3-ahead-bad-alive", SPOILT + 3, _alive(SPOILT, 5), SPOILT + 3),
+]
+
+
+def test_a_sync_out_of_sequence_moves_nothing(
+    make_monitor: MonitorFactory, trajectory: Trajectory, warmup: int
+) -> None:
+    clean = drive(make_monitor(), trajectory, nominal())
+    for case, cycle, alive, blamed in FORGED:
+        forged = Sync(cycle, row=SPOILT, alive=alive)
+        script = edit(nominal(), {Sync(SPOILT): [Sync(SPOILT), forged]})
+        run = drive(make_monitor(), trajectory, script, first=3000)
+        returned = dict((id(f), r) for f, r in run.returned)
+        assert returned[id(script[script.index(forged)])] == [], case  # no cycle closed by it
+        expected = clean.verdicts
+        if blamed is not None:
+            expected = [*expected[:blamed], "DDD", *expected[blamed + 1 :]]
+        assert run.verdicts[: blamed or CYCLES] == expected[: blamed or CYCLES], case
+        assert run.monitor.health[COMMAND].counter_jumps == 1, case
+        assert run.monitor.sync_check.resyncs == 0, case
+        events = [e for r in run.reports for e in r.events]
+        assert any(e.startswith("SYNC refused: counter") for e in events), (case, events)
+
+
+def test_a_restarted_fcc_is_followed_after_two_syncs_in_sequence(
+    make_monitor: MonitorFactory, trajectory: Trajectory, warmup: int
+) -> None:
+    """The FCC's counters start again from 0 at SPOILT (a restart): the first SYNC is refused,
+    the second, in sequence with it, is followed; only those cycles are lost."""
+    script: Script = []
+    for frame in nominal():
+        if isinstance(frame, BadFrame) or frame.cycle < SPOILT:
+            script.append(frame)
+        else:  # counted from 0 on the bus again, 3,000 cycles back; same plant rows
+            script.append(replace(frame, cycle=frame.cycle - 3000, row=frame.cycle))
+    monitor = make_monitor()
+    column = {j: c for c, j in enumerate(trajectory.agent_ids)}
+    reports: list[CycleReport] = []
+    for frame in script:
+        assert not isinstance(frame, BadFrame)
+        counter, alive = COUNTERS.cycle.wrap(3000 + frame.cycle), COUNTERS.alive.wrap(frame.cycle)
+        row = frame.cycle if frame.row is None else frame.row
+        if isinstance(frame, Sync):
+            commands = {j: float(trajectory.u[row, c]) for j, c in column.items()}
+            reports += monitor.on_command(counter, alive, commands, row * trajectory.dt)
+        else:
+            y = float(trajectory.y[row, column[frame.agent]])
+            reports += monitor.on_position(frame.agent, counter, alive, y, row * trajectory.dt)
+    assert monitor.sync_check.resyncs == 1
+    assert monitor.health[COMMAND].counter_jumps == 1  # the first SYNC after the restart
+    assert not any(AgentState.FAULT in r.states for r in reports)
+    events = [e for r in reports for e in r.events]
+    assert any(e.startswith("SYNC re-synchronised: following counter") for e in events), events
+    # Stepped again from the second SYNC after the restart on, every cycle.
+    stepped = [r.counter for r in reports if np.isfinite(r.residual).any()]
+    assert stepped[-CYCLES + SPOILT + 1 :] == [
+        COUNTERS.cycle.wrap(k) for k in range(SPOILT + 1, CYCLES)
+    ]
 
 
 # --- a fault ----------------------------------------------------------------------------------

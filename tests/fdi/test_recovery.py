@@ -158,16 +158,22 @@ def test_a_gap_of_whole_counter_wraps_is_seen_on_the_receive_clock(
     SYNC after the gap has the counter that follows the last one before it. Its receive time,
     8.2 s later, places it 8,192 cycles on, so the gap is coasted and waited for as any other.
     Seen on the overloaded rig: gateway 1 lost 12,289 cycles (3 wraps and 1), took the next
-    SYNC for the next cycle, and reported its healthy agent FAULT 3 cycles later."""
+    SYNC for the next cycle, and reported its healthy agent FAULT 3 cycles later.
+
+    The first SYNC after a gap longer than the sequence window is refused (it could be a
+    forged frame); the second, in sequence with it, moves the gateway on: one cycle more."""
     wraps = 2 * COUNTERS.cycle.modulo
     for gateway, warm in started.items():
         m = copy.deepcopy(warm)
         end = START + wraps + AFTER
         reports = feed(m, run, range(START, end), {0: range(START, START + wraps)})
         assert faults(reports, m.members) == [], gateway
-        back = [r.cycle for r in reports if not np.isnan(r.timestamp)]
-        assert back[0] == START + wraps, gateway  # the cycle numbers go on with the loop's
-        assert m.health[0].missing == wraps, gateway
+        # The first cycle stepped after the gap. (The positions of the refused SYNC's cycle are
+        # taken for the cycle nearest the latest accepted SYNC: that cycle had no SYNC.)
+        back = [r.cycle for r in reports if np.isfinite(r.residual).any()]
+        assert back[0] == START + wraps + 1, gateway  # the cycle numbers go on with the loop's
+        assert m.health[0].missing == wraps + 1, gateway
+        assert m.sync_check.resyncs == 1, gateway
         assert all(s is AgentState.OK for s in reports[-1].states), gateway
 
 
