@@ -10,6 +10,7 @@ import argparse
 import math
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Mapping, Sequence
@@ -29,15 +30,17 @@ from gateway.cli._options import (
 from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis, timing_table
 from gateway.errors import ConfigError
 from gateway.fdi.telemetry import FaultEpisode
+from gateway.fdi.thresholds import Thresholds
 from gateway.logs.buslog import BusLogWriter, open_log
 from gateway.model.system import SystemConfig
 from gateway.runtime.jitter import BusJitter, JitterCounts
 from gateway.runtime.node import GatewayNode, Shutdown, StatusObserver
-from gateway.runtime.rig import build_and_run
+from gateway.runtime.rig import build_and_run, status_marks
 from gateway.runtime.watch import TimingWatcher
 from gateway.sim.scenario import Scenario, Signals
 from gateway.store.artifacts import load_fault_episodes, save_timing, timing_path
 from gateway.store.config import load_scenario, load_system, preset_path
+from gateway.synthesis.design import FilterDesign
 from gateway.workflows import (
     DEFAULT_DESIGN,
     DEFAULT_THRESHOLDS,
@@ -210,6 +213,39 @@ def _do_demo(args: argparse.Namespace) -> int:
     recording_id = f"hil-fdi-{uuid.uuid4()}"
     log = None if args.no_log else open_log(args.log or out_dir / "bus.log", args.log_max_bytes)
     started = time.perf_counter()
+    # SIGINT/SIGTERM from here on stop the run (the nodes too), and the summary covers the
+    # cycles that ran: nothing is left running, nothing recorded is lost.
+    with Shutdown() as stop:
+        return _run_demo(
+            args,
+            system,
+            scenario,
+            scenario_path,
+            designs,
+            thresholds,
+            out_dir,
+            recording_id,
+            log,
+            jitter,
+            started,
+            stop,
+        )
+
+
+def _run_demo(
+    args: argparse.Namespace,
+    system: SystemConfig,
+    scenario: Scenario,
+    scenario_path: Path,
+    designs: Mapping[int, FilterDesign],
+    thresholds: Thresholds,
+    out_dir: Path,
+    recording_id: str,
+    log: BusLogWriter | None,
+    jitter: BusJitter | None,
+    started: float,
+    stop: threading.Event,
+) -> int:
     try:
         if args.interface is None and args.channel is None:
             note = "" if jitter is None else f", jitter seed {jitter.seed}"
@@ -228,7 +264,10 @@ def _do_demo(args: argparse.Namespace) -> int:
                 log=log,
                 jitter=jitter,
                 listeners=[watcher],
+                stop=stop,
             )
+            if stop.is_set():
+                print(_stopped(run.cycles, run.signals.cycles, system.frame_period))
             if log is not None:
                 log.close()  # complete before the summary points at it
             for i, g in run.gateways.items():
@@ -248,7 +287,9 @@ def _do_demo(args: argparse.Namespace) -> int:
                 None if jitter is None or run.jitter is None else _jitter_line(jitter, run.jitter),
                 _watcher_timing(watcher, faults, out_dir, EMBEDDED_CLOCK),
             )
-        return _demo_processes(args, system, scenario, scenario_path, out_dir, recording_id, log)
+        return _demo_processes(
+            args, system, scenario, scenario_path, out_dir, recording_id, stop, log
+        )
     finally:
         if log is not None:
             log.close()
@@ -294,10 +335,13 @@ def _demo_processes(
     scenario_path: Path,
     out_dir: Path,
     recording_id: str,
+    stop: threading.Event,
     log: BusLogWriter | None = None,
 ) -> int:
     """One OS process per node on a real bus; this process watches the status frames and logs
-    every frame it sees (``log``)."""
+    every frame it sees (``log``). ``stop`` set (SIGINT/SIGTERM, also while the nodes start):
+    every node started is stopped the same way (each flushes its recording and log), and the
+    summary covers the cycles the gateways reported."""
     exe = [sys.executable, "-m", "gateway"]
     bus_args: list[str] = []
     for flag, value in (
@@ -358,8 +402,9 @@ def _demo_processes(
                 "ecu_" + "_".join(agents),
                 ["ecu", "--agent", *agents, *common, "--idle-timeout", "3", *ecu_rt],
             )
-        time.sleep(args.start_delay)
-        spawn("fcc", ["fcc", *common, *fcc_rt])
+        stop.wait(args.start_delay)
+        if not stop.is_set():
+            spawn("fcc", ["fcc", *common, *fcc_rt])
         started = time.perf_counter()
         fcc_proc = procs[-1]
 
@@ -375,19 +420,15 @@ def _demo_processes(
             if log is not None:
                 log(msg)
 
-        # SIGINT/SIGTERM stop the run: the nodes are then stopped the same way (each flushes
-        # its recording and log), and the summary covers what ran.
-        with Shutdown() as stop:
-            while fcc_proc.poll() is None and not stop.is_set():
-                watch()
-            deadline = time.monotonic() + 5
-            while (
-                not stop.is_set()
-                and time.monotonic() < deadline
-                and any(p.poll() is None for p in procs)
-            ):
-                watch()
-            interrupted = stop.is_set()
+        while fcc_proc.poll() is None and not stop.is_set():
+            watch()
+        deadline = time.monotonic() + 5
+        while (
+            not stop.is_set()
+            and time.monotonic() < deadline
+            and any(p.poll() is None for p in procs)
+        ):
+            watch()
     finally:
         for p in procs:
             if p.poll() is None:
@@ -400,18 +441,20 @@ def _demo_processes(
         bus.shutdown()
         if log is not None:
             log.close()
-    if interrupted:
-        print("demo: stopped by a signal; the nodes were stopped and the summary covers what ran")
     failed = [(p.args, p.returncode) for p in procs if p.returncode not in (0, -15)]
     if failed:
         print(f"node processes failed: {failed}; logs in {logs}", file=sys.stderr)
     _, signals = hil_scenario(system, scenario_path)
+    cycles = signals.cycles
+    if stop.is_set():
+        cycles = min(cycles, _cycles_reported(observer, system.agent_ids))
+        print(_stopped(cycles, signals.cycles, system.frame_period))
     code = _print_summary(
         system,
         scenario,
         observer,
         signals,
-        signals.cycles,
+        cycles,
         {},
         sorted(out_dir.glob("gateway_*.rrd")),
         out_dir,
@@ -422,6 +465,21 @@ def _demo_processes(
         ),
     )
     return code or (1 if failed else 0)
+
+
+def _stopped(cycles: int, planned: int, period: float) -> str:
+    return (
+        f"demo: stopped by a signal after {cycles:,} of {planned:,} cycles"
+        f" ({cycles * period:.1f} of {planned * period:.1f} s); every node was stopped and the"
+        " summary judges the cycles that ran (a fault that began shortly before the stop may"
+        " show as missed)"
+    )
+
+
+def _cycles_reported(observer: StatusObserver, agent_ids: Sequence[int]) -> int:
+    """Cycles up to the latest one any gateway's status frames reported (0: none)."""
+    cycles = [c for i in agent_ids for c, _ in status_marks(observer, i)]
+    return max(cycles) + 1 if cycles else 0
 
 
 def _processes(agents: Sequence[int], grouped: bool) -> list[Sequence[int]]:

@@ -8,6 +8,7 @@ the frames it reads and sends are laid out in ``docs/frames.md``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -75,14 +76,15 @@ def _do_gateway(args: argparse.Namespace) -> int:
         node.close()
         raise
     name = "gateway " + " ".join(str(a) for a in args.agent)
-    try:
+    # Closed in this order also on SIGINT/SIGTERM, each even if the one before failed: the
+    # recordings (flushed; an absent viewer is given a bounded wait), the bus, the log.
+    with contextlib.ExitStack() as closing:
+        closing.callback(close_log, log, name)
+        closing.callback(bus.shutdown)
+        closing.callback(node.close)
         serve(
             name, bus, node, args, system.frame_period, log, nap=NAP_PERIODS * system.frame_period
         )
-    finally:
-        node.close()  # flushes the recordings and the log, also on SIGINT/SIGTERM
-        bus.shutdown()
-        close_log(log, name)
     for gateway in nodes:
         _summary(gateway, args.record)
     return 0

@@ -21,6 +21,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import FrameType
 from typing import Protocol
 
@@ -280,7 +281,9 @@ class GatewayNode:
             last = self._last_report
             if last is not None:
                 self.recorder.add_timing(last.cycle, last.timestamp, self.timing())
-            self.recorder.close()
+            note = self.recorder.close()
+            if note is not None:
+                self.events.append(note)
 
 
 class GatewayGroup:
@@ -319,13 +322,15 @@ class GatewayRecorderLike(Protocol):
     Implemented by :class:`gateway.store.recording.GatewayRecorder`.
     """
 
+    path: Path | None  # the file written, if any
+
     def add(
         self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters
     ) -> None: ...
 
     def add_timing(self, cycle: int, timestamp: float, timing: TimingSummary) -> None: ...
 
-    def close(self) -> None: ...
+    def close(self) -> str | None: ...  # a note on what could not be sent, if any
 
 
 # --- observing the bus -------------------------------------------------------------------------

@@ -6,6 +6,7 @@ frames on the bus (decoded like any other node would), not from the gateways' in
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -121,8 +122,12 @@ def build_and_run(
     listeners: Sequence[Listener] = (),
     log: FrameLog | None = None,
     jitter: BusJitter | None = None,
+    stop: threading.Event | None = None,
 ) -> HilRun:
     """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus.
+
+    ``stop`` set: the run ends after the cycle under way (:attr:`HilRun.cycles` says how many
+    ran); the recordings are closed as at the end.
 
     ``log`` is given every frame on the bus, in the order every node sees them; ``jitter``
     delays and drops position frames, and its counts are in :attr:`HilRun.jitter` (see
@@ -147,9 +152,11 @@ def build_and_run(
         )
         for i in system.agent_ids
     }
-    recordings = (
-        [] if record_dir is None else [recording_path(record_dir, i) for i in system.agent_ids]
-    )
+    recordings = [
+        g.recorder.path
+        for g in gateways.values()
+        if g.recorder is not None and g.recorder.path is not None
+    ]
     observer = StatusObserver(codec)
     try:
         result = run_embedded(
@@ -161,6 +168,7 @@ def build_and_run(
             log=log,
             period=system.frame_period,
             jitter=jitter,
+            stop=stop,
         )
     finally:
         for g in gateways.values():

@@ -3,10 +3,17 @@
 Every process of one run logs into its own ``.rrd`` with the same recording id, so
 ``rerun <run dir>/*.rrd`` shows them as one recording. Series are sent as columns (one call per
 entity for a whole batch of cycles), never one call per scalar.
+
+A gateway's recording is pushed to its file at least once per second of bus time, so a node
+killed with SIGKILL (or a host that loses power) leaves all but its last second readable;
+a node started again never overwrites a recording (:func:`unused_path`). A viewer that cannot
+be reached (``--connect``) costs the loop at most ``VIEWER_WAIT`` per push and the shutdown
+a few seconds, then its data is dropped with one line said; the file is complete all the same.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,6 +31,27 @@ if TYPE_CHECKING:
     from gateway.fdi.telemetry import TimingSummary
 
 APPLICATION_ID = "hil-fdi"
+
+
+PUSH_SECONDS = 1.0  # bus time between two pushes of a gateway's recording to its file
+VIEWER_WAIT = 0.01  # s a push waits for a viewer (--connect) before it goes on without it
+CLOSE_WAIT = 2.0  # s the last push waits for a viewer
+
+
+def unused_path(path: Path) -> Path:
+    """``path``, or when a file is there already, the first ``<stem>.<n><suffix>`` (n = 1, 2,
+    ...) that is not: a restarted node never overwrites the recording of its earlier run. The
+    file is created here (empty), so two processes never take the same one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    candidate, n = path, 0
+    while True:
+        try:
+            os.close(os.open(candidate, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+        except FileExistsError:
+            n += 1
+            candidate = path.with_name(f"{path.stem}.{n}{path.suffix}")
+            continue
+        return candidate
 
 
 def blueprint(agent_ids: Sequence[int], *, timing: bool = False) -> rrb.Blueprint:
@@ -151,13 +179,16 @@ class GatewayRecorder:
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
         sinks: list[rr.FileSink | rr.GrpcSink] = []
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            path = unused_path(path)
             sinks.append(rr.FileSink(str(path)))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint([agent_id], timing=True))
-        self.path = path
+        self.path = path  # the file written (a new one per start)
+        self.connect = connect
+        self.viewer_behind = 0  # pushes that did not reach the viewer in VIEWER_WAIT
         self.batch = batch
+        self._pushed_at = -np.inf  # bus time of the last push
         self.upper = np.asarray(upper, dtype=np.float64)
         self.lower = np.asarray(lower, dtype=np.float64)
         self._rows: dict[str, list[FloatArray]] = {}
@@ -203,8 +234,11 @@ class GatewayRecorder:
                 )
             slow.setdefault("bad_frames", []).append(np.array([float(counters.bad_total())]))
         self.samples += 1
-        if len(self._cycles) >= self.batch:
+        if len(self._cycles) >= self.batch or report.timestamp >= self._pushed_at + PUSH_SECONDS:
             self.flush()
+            self._push(VIEWER_WAIT)
+            if np.isfinite(report.timestamp):
+                self._pushed_at = report.timestamp
 
     def add_timing(self, cycle: int, timestamp: float, timing: TimingSummary) -> None:
         """The timing figures so far, as one row per entity at ``cycle`` (NaN: no data yet)."""
@@ -267,7 +301,25 @@ class GatewayRecorder:
                 recording=self.rec,
             )
 
-    def close(self) -> None:
+    def _push(self, viewer_wait: float) -> bool:
+        """What was sent, to the file (complete) and the viewer (as far as it takes in
+        ``viewer_wait``); False when the viewer did not take it all."""
+        try:
+            self.rec.flush(timeout_sec=viewer_wait if self.connect is not None else 1e9)
+        except RuntimeError:  # the SDK's "Flush timed out": the viewer is slow or absent
+            self.viewer_behind += 1
+            return False
+        return True
+
+    def close(self) -> str | None:
+        """Send what is buffered, close the sinks; what went wrong with the viewer, if any."""
         self.flush()
-        self.rec.flush()
+        note = None
+        if not self._push(CLOSE_WAIT):
+            note = (
+                f"the viewer at {self.connect} did not take the recording"
+                f" ({self.viewer_behind} pushes behind); what it lacks is dropped"
+                + (f", the file {self.path} is complete" if self.path is not None else "")
+            )
         self.rec.disconnect()
+        return note
