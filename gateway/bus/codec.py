@@ -461,6 +461,95 @@ class FrameCodec:
         """Cycle time of each frame (``GenMsgCycleTime``), in seconds, by frame id."""
         return dict(self._cycle_times)
 
+    # --- editing a frame (the bus-fault injector's FrameEditor) --------------------------
+
+    def frame_id_of(self, name: str) -> int:
+        """Id of the frame this codec handles with DBC name ``name``.
+
+        Raises
+        ------
+        ConfigError
+            If there is none; the message lists the names there are.
+        """
+        for frame_id, layout in self._layouts.items():
+            if layout.name == name:
+                return frame_id
+        names = ", ".join(lay.name for lay in self._layouts.values())
+        raise ConfigError(f"frame: expected one of {names}, got {name!r}")
+
+    def _edit_layout(self, frame_id: int) -> _Layout:
+        layout = self._layouts.get(frame_id)
+        if layout is None:
+            raise ConfigError(
+                f"frame 0x{frame_id:03X}: expected a frame of the DBC's agents"
+                f" {list(self.agents)} (only those can be edited), got a foreign id"
+            )
+        return layout
+
+    def _edit_field(self, layout: _Layout, signal: str) -> _Field:
+        for f in layout.fields:
+            if f.name == signal:
+                return f
+        names = ", ".join(f.name for f in layout.fields)
+        raise ConfigError(f"{layout.name}.signal: expected one of {names}, got {signal!r}")
+
+    def check_signal(self, frame_id: int, signal: str, value: float | None) -> None:
+        """Whether frame ``frame_id`` has ``signal`` (``"CRC"``: an E2E CRC) and, when
+        ``value`` is given, can carry that physical value exactly as it is (inside the range,
+        in the value table), so that :meth:`with_signal` never clamps.
+
+        Raises
+        ------
+        ConfigError
+            Naming the frame, the signal, what it takes and the value seen.
+        """
+        layout = self._edit_layout(frame_id)
+        if signal == "CRC":
+            if layout.crc_register is None:
+                raise ConfigError(f"{layout.name}: expected a frame with an E2E CRC, got none")
+            return
+        f = self._edit_field(layout, signal)
+        if value is None:
+            return
+        raw = (value - f.offset) / f.scale
+        lowest = f.raw_min * f.scale + f.offset
+        highest = f.raw_max * f.scale + f.offset
+        where = f"{layout.name}.{signal}"
+        if not math.isfinite(raw) or not f.raw_min - 0.5 <= raw <= f.raw_max + 0.5:
+            raise ConfigError(
+                f"{where}: expected a value in [{lowest:g}, {highest:g}], got {value!r}"
+            )
+        if f.choices is not None and round(raw) not in f.choices:
+            raise ConfigError(f"{where}: expected {f.describe_range()}, got {value!r}")
+
+    def raw_signal(self, frame_id: int, data: bytes, signal: str) -> int:
+        """The raw value of ``signal`` in the data of frame ``frame_id`` (not checked)."""
+        f = self._edit_field(self._edit_layout(frame_id), signal)
+        raw = (int.from_bytes(data, "little") >> f.start) & f.mask
+        return raw - (f.mask + 1) if raw & f.sign_bit else raw
+
+    def with_signal(self, frame_id: int, data: bytes, signal: str, value: float) -> bytes:
+        """``data`` of frame ``frame_id`` with ``signal`` set to the physical ``value`` (see
+        :meth:`check_signal`) and the E2E CRC recomputed: a frame that passes decoding with
+        that value. The other bits are kept as they are."""
+        layout = self._edit_layout(frame_id)
+        f = self._edit_field(layout, signal)
+        raw = min(max(round((value - f.offset) / f.scale), f.raw_min), f.raw_max)
+        word = int.from_bytes(data.ljust(DATA_LENGTH, b"\0")[:DATA_LENGTH], "little")
+        word = (word & ~(f.mask << f.start)) | ((raw & f.mask) << f.start)
+        out = bytearray(word.to_bytes(DATA_LENGTH, "little"))
+        if layout.crc_register is not None:
+            out[0] = e2e_crc_from(layout.crc_register, out)
+        return bytes(out)
+
+    def with_bad_crc(self, frame_id: int, data: bytes, xor: int) -> bytes:
+        """``data`` of frame ``frame_id`` with its E2E CRC byte XORed with ``xor`` (1..255):
+        a frame that fails decoding with ``kind="crc"``."""
+        self.check_signal(frame_id, "CRC", None)
+        out = bytearray(data)
+        out[0] ^= xor
+        return bytes(out)
+
     # --- encoding ----------------------------------------------------------------------
 
     def _pack(self, layout: _Layout, raws: Sequence[int]) -> can.Message:
