@@ -34,7 +34,14 @@ from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
 from gateway.fdi.monitor import COMMAND, CycleReport, GatewayMonitor
 from gateway.fdi.telemetry import GatewayTelemetry, TimingSummary
-from gateway.runtime.jitter import BusJitter, JitterCounts, JitterInjector
+from gateway.sim.bus_faults import (
+    BusFaultRule,
+    BusJitter,
+    FaultInjector,
+    JitterCounts,
+    RawFrame,
+    RuleCounts,
+)
 from sim_ecus.nodes import EcuGroup, EcuNode, FccNode
 
 Progress = Callable[[int, int], None]
@@ -367,10 +374,25 @@ Node = EcuNode | GatewayNode | StatusObserver | Listener
 
 @dataclass(frozen=True, slots=True)
 class EmbeddedRun:
-    """What :func:`run_embedded` did: cycles run, and the jitter injector's counts if any."""
+    """What :func:`run_embedded` did: cycles run, the jitter's counts if any, and what each
+    bus fault did (in the order of the rules; the jitter last)."""
 
     cycles: int
     jitter: JitterCounts | None = None
+    bus_faults: tuple[RuleCounts, ...] = ()
+
+
+def message_of(frame: RawFrame, like: can.Message | None = None) -> can.Message:
+    """A frame the injector returned, as a message to send: ``like`` itself when the frame
+    is unchanged (same id and data), else a new classic data frame."""
+    if like is not None and frame.frame_id == like.arbitration_id and frame.data == like.data:
+        return like
+    return can.Message(
+        arbitration_id=frame.frame_id,
+        is_extended_id=False if like is None else like.is_extended_id,
+        dlc=len(frame.data),
+        data=frame.data,
+    )
 
 
 def run_embedded(
@@ -385,6 +407,7 @@ def run_embedded(
     period: float = 0.001,
     start_time: float | None = None,
     jitter: BusJitter | None = None,
+    bus_faults: Sequence[BusFaultRule] = (),
 ) -> EmbeddedRun:
     """Run ``cycles`` SYNC cycles with every node on its own ``virtual`` bus object.
 
@@ -397,11 +420,17 @@ def run_embedded(
     every node receives them. Returns the number of cycles run (fewer if ``stop`` was set) and,
     with ``jitter``, what the injector did.
 
-    ``jitter`` (:class:`~gateway.runtime.jitter.BusJitter`) delays or drops ``ECU_Position``
-    frames, seeded, frame by frame: a frame of cycle ``k`` delayed by ``d`` is sent right after
-    the SYNC of ``k + d``, before the nodes answer that SYNC, from its ECU's bus object. The
-    SYNC and the gateways' frames are never touched. Delayed frames due after the last cycle
-    are never sent (counted as ``undelivered``).
+    ``bus_faults`` (:class:`~gateway.sim.bus_faults.BusFaultRule`) act on every frame sent,
+    the SYNC included, in cycle ``k`` at ``t = k * period`` (the run's time moves in whole
+    cycles): dropped, delayed, duplicated, changed, or added as a flood. ``jitter``
+    (:class:`~gateway.sim.bus_faults.BusJitter`) then delays or drops ``ECU_Position``
+    frames, seeded, frame by frame; the SYNC and the gateways' frames are never jittered.
+    Both go through one :class:`~gateway.sim.bus_faults.FaultInjector`. A frame of cycle
+    ``k`` delayed by ``d`` cycles (or by ms: at the first SYNC at or after its due time) is
+    sent right after the SYNC of ``k + d``, before the nodes answer that SYNC, from its
+    sender's bus object; flood frames go out there too, from the first node's bus object,
+    as many as are due by the SYNC's time. Delayed frames due after the last cycle are never
+    sent (counted as ``undelivered``).
 
     Frames carry the embedded bus's clock, not the wall clock (the loop runs faster than real
     time): the SYNC of cycle ``k`` is stamped ``start_time + k * period`` and every later frame
@@ -427,8 +456,10 @@ def run_embedded(
     start_us = round((time.time() if start_time is None else start_time) * 1e6)
     period_us = max(round(period * 1e6), 1)
     tick = start_us - 1  # bus time of the latest frame, in microseconds
-    injector = None if jitter is None else JitterInjector[tuple[can.BusABC, can.Message]](jitter)
     positions = frozenset(fcc.codec.frame_id("position", j) for j in fcc.codec.agents)
+    injector: FaultInjector[tuple[can.BusABC, can.Message]] | None = None
+    if jitter is not None or bus_faults:
+        injector = FaultInjector(bus_faults, editor=fcc.codec, jitter=jitter, jitter_ids=positions)
 
     def put(bus: can.BusABC, out: can.Message) -> None:
         nonlocal tick
@@ -438,19 +469,31 @@ def run_embedded(
         if log is not None:
             log(out)
 
+    def send(
+        injector: FaultInjector[tuple[can.BusABC, can.Message]],
+        frames: list[tuple[RawFrame, tuple[can.BusABC, can.Message] | None]],
+    ) -> None:
+        for frame, tag in frames:
+            bus, like = (fcc_bus, None) if tag is None else tag
+            put(bus, message_of(frame, like))
+
+    def offer(bus: can.BusABC, out: can.Message, k: int) -> None:
+        if injector is None or not injector.watches(out.arbitration_id):
+            put(bus, out)
+        else:
+            raw = RawFrame(out.arbitration_id, bytes(out.data))
+            send(injector, injector.offer(raw, (bus, out), k, k * period))
+
     done = 0
     try:
         for k in range(cycles):
             if stop is not None and stop.is_set():
                 break
-            tick = max(start_us + k * period_us, tick + 1)
-            command = fcc.command(k)
-            command.timestamp = tick / 1e6
-            fcc_bus.send(command)
-            if log is not None:
-                log(command)
-            for late_bus, late in [] if injector is None else injector.due(k):
-                put(late_bus, late)
+            # The SYNC is stamped on its grid whatever else happened in the cycle before.
+            tick = max(start_us + k * period_us, tick + 1) - 1
+            offer(fcc_bus, fcc.command(k), k)
+            if injector is not None:
+                send(injector, injector.due(k, k * period))
             busy = True
             while busy:
                 busy = False
@@ -459,12 +502,7 @@ def run_embedded(
                     while msg is not None:
                         busy = True
                         for out in node.on_message(msg):
-                            if (
-                                injector is None
-                                or out.arbitration_id not in positions
-                                or injector.offer((bus, out), k)
-                            ):
-                                put(bus, out)
+                            offer(bus, out, k)
                         msg = bus.recv(timeout=0)
             done = k + 1
             if progress is not None and (k % every == 0 or k == cycles - 1):
@@ -472,7 +510,10 @@ def run_embedded(
     finally:
         for bus in buses:
             bus.shutdown()
-    return EmbeddedRun(done, None if injector is None else injector.counts)
+    if injector is None:
+        return EmbeddedRun(done)
+    counts = injector.counts
+    return EmbeddedRun(done, injector.jitter_counts, counts[:-1] if jitter is not None else counts)
 
 
 # --- one node per process, real time -------------------------------------------------------------

@@ -20,7 +20,6 @@ from gateway.fdi.monitor import GatewayMonitor, MonitorConfig
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.agents import FloatArray
 from gateway.model.system import SystemConfig
-from gateway.runtime.jitter import BusJitter, JitterCounts
 from gateway.runtime.node import (
     Clock,
     FrameLog,
@@ -29,6 +28,7 @@ from gateway.runtime.node import (
     StatusObserver,
     run_embedded,
 )
+from gateway.sim.bus_faults import BusJitter, JitterCounts, RuleCounts
 from gateway.sim.outcome import Outcome, outcomes
 from gateway.sim.scenario import Scenario, Signals, generate
 from gateway.synthesis.design import FilterDesign
@@ -46,6 +46,7 @@ class HilRun:
     observer: StatusObserver
     recordings: list[Path] = field(default_factory=list)
     jitter: JitterCounts | None = None  # what the jitter injector did (``build_and_run(jitter=)``)
+    bus_faults: tuple[RuleCounts, ...] = ()  # what each of the scenario's bus faults did
 
 
 def scenario_signals(system: SystemConfig, scenario: Scenario) -> Signals:
@@ -125,8 +126,9 @@ def build_and_run(
     """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus.
 
     ``log`` is given every frame on the bus, in the order every node sees them; ``jitter``
-    delays and drops position frames, and its counts are in :attr:`HilRun.jitter` (see
-    :func:`gateway.runtime.node.run_embedded`).
+    delays and drops position frames, and its counts are in :attr:`HilRun.jitter`; the
+    scenario's ``bus_faults`` act on the bus's frames, and what each did is in
+    :attr:`HilRun.bus_faults` (see :func:`gateway.runtime.node.run_embedded`).
     """
     codec = codec or FrameCodec(agents=system.agent_ids)
     signals = scenario_signals(system, scenario)
@@ -161,11 +163,21 @@ def build_and_run(
             log=log,
             period=system.frame_period,
             jitter=jitter,
+            bus_faults=scenario.bus_faults,
         )
     finally:
         for g in gateways.values():
             g.close()
-    return HilRun(signals, result.cycles, gateways, ecus, observer, recordings, result.jitter)
+    return HilRun(
+        signals,
+        result.cycles,
+        gateways,
+        ecus,
+        observer,
+        recordings,
+        result.jitter,
+        result.bus_faults,
+    )
 
 
 def status_marks(observer: StatusObserver, agent_id: int) -> list[tuple[int, list[int]]]:

@@ -28,6 +28,10 @@ command of cycle k until the next one; the discretised models assume the same).
   Additive kinds go into ``Signals.f``, ``jam`` into the mask ``Signals.jam`` and
   ``sensor_bias`` into ``Signals.sensor``; the ECU simulation and the offline simulation
   apply all three the same way.
+* Bus faults (``bus_faults``): what happens to the frames on the embedded bus (dropped,
+  delayed, duplicated, alive counter frozen, CRC corrupted, a value replaced, a flood),
+  :class:`gateway.sim.bus_faults.BusFaultRule`; the offline simulation has no bus and ignores
+  them.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from numpy.typing import NDArray
 
 from gateway.errors import ConfigError
 from gateway.model.agents import FloatArray
+from gateway.sim.bus_faults import BusFaultRule
 
 FaultKind = Literal["step", "ramp", "oscillation", "loss_of_effectiveness", "jam", "sensor_bias"]
 FAULT_KINDS: tuple[FaultKind, ...] = (
@@ -181,7 +186,11 @@ class AdmissibleSet:
 
 @dataclass(frozen=True, slots=True)
 class Scenario:
-    """A run: its duration, commands (or random admissible ones), faults and seed."""
+    """A run: its duration, commands (or random admissible ones), faults and seed.
+
+    ``bus_faults`` apply on the embedded bus only (``hil-fdi demo``; on a real bus
+    ``hil-fdi inject`` applies the same rules).
+    """
 
     name: str
     duration: float
@@ -190,6 +199,7 @@ class Scenario:
     admissible: AdmissibleSet = field(default_factory=AdmissibleSet)
     seed: int = 0
     description: str = ""
+    bus_faults: tuple[BusFaultRule, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.duration > 0:
@@ -201,8 +211,15 @@ class Scenario:
                     f" run ({self.duration} s), got {fault.onset}"
                 )
         object.__setattr__(self, "commands", dict(self.commands))
+        object.__setattr__(self, "bus_faults", tuple(self.bus_faults))
+        for index, rule in enumerate(self.bus_faults):
+            if not isinstance(rule, BusFaultRule):
+                raise ConfigError(
+                    f"bus_faults[{index}]: expected a BusFaultRule, got {type(rule).__name__}"
+                )
 
     def without_faults(self) -> Scenario:
+        """The same run with no fault of the actuators and none on the bus."""
         return Scenario(
             self.name + " (fault-free)",
             self.duration,

@@ -17,6 +17,7 @@ from gateway.model.actuators import build_from_parameters, paper_parameters, sca
 from gateway.model.agents import ACTUATOR_KINDS, AgentModel
 from gateway.model.system import PaperParameters, SystemConfig
 from gateway.model.topology import Topology
+from gateway.sim.bus_faults import RULE_FIELDS, BusFaultRule
 from gateway.sim.scenario import AdmissibleSet, FaultSpec, Scenario, Sinusoid
 
 DEFAULT_PRESET = "paper.yaml"
@@ -222,7 +223,16 @@ def _paper(raw: Any) -> PaperParameters:
 
 # --- scenarios -------------------------------------------------------------------------------
 
-SCENARIO_KEYS = {"name", "description", "duration", "seed", "commands", "faults", "admissible"}
+SCENARIO_KEYS = {
+    "name",
+    "description",
+    "duration",
+    "seed",
+    "commands",
+    "faults",
+    "admissible",
+    "bus_faults",
+}
 FAULT_KEYS = {"agent", "kind", "onset", "size", "ramp_time", "end", "frequency_hz"}
 
 
@@ -327,7 +337,93 @@ def scenario_from_mapping(data: Any) -> Scenario:
         admissible=admissible,
         seed=seed,
         description=str(data.get("description", "")),
+        bus_faults=bus_faults_from_list(data.get("bus_faults") or []),
     )
+
+
+_RULE_INTS = {"from_cycle", "until_cycle", "every", "seed", "cycles", "copies", "alive", "xor"}
+_RULE_NUMBERS = {"from_s", "until_s", "probability", "ms", "value", "rate_hz", "duration_s"}
+
+
+def bus_faults_from_list(data: Any, where: str = "bus_faults") -> tuple[BusFaultRule, ...]:
+    """The rules of a ``bus_faults:`` list (a scenario's, or ``hil-fdi inject --faults``).
+
+    Each entry is a mapping with ``kind``, ``frame`` (a DBC name or an id, ``0x112`` or 274)
+    and the fields of :class:`BusFaultRule`; a flood's ``payload`` is hex
+    (``"DEADBEEF00000000"``, spaces allowed). Errors name the entry:
+    ``bus_faults[1].delay ECU_Position_2.cycles: expected an integer >= 1, got 0``.
+    """
+    if not isinstance(data, list):
+        raise ConfigError(f"{where}: expected a list of rules, got {data!r}")
+    return tuple(bus_fault_rule(entry, f"{where}[{index}]") for index, entry in enumerate(data))
+
+
+def bus_fault_rule(entry: Any, where: str) -> BusFaultRule:
+    """One rule of a ``bus_faults:`` list (see :func:`bus_faults_from_list`)."""
+    if not isinstance(entry, Mapping):
+        raise ConfigError(f"{where}: expected a mapping with kind and frame, got {entry!r}")
+    check_keys(entry, set(RULE_FIELDS), where)
+    fields: dict[str, Any] = {}
+    for key, raw in entry.items():
+        value = raw
+        if key in _RULE_NUMBERS and raw is not None:
+            value = as_number(raw, f"{where}.{key}")
+        elif key in _RULE_INTS and raw is not None:
+            value = as_int(raw, f"{where}.{key}")
+        elif key == "payload" and raw is not None:
+            value = _payload(raw, f"{where}.payload")
+        fields[str(key)] = value
+    frame = require(entry, "frame", where)
+    if isinstance(frame, str) and frame.lower().startswith("0x"):
+        try:
+            frame = int(frame, 16)
+        except ValueError:
+            raise ConfigError(
+                f"{where}.frame: expected a hex id such as 0x112, got {frame!r}"
+            ) from None
+    fields["frame"] = frame
+    require(entry, "kind", where)
+    try:
+        return BusFaultRule(**fields)
+    except ConfigError as exc:
+        text = str(exc)
+        prefix = "bus_faults."
+        text = f"{where}.{text[len(prefix) :]}" if text.startswith(prefix) else f"{where}: {text}"
+        raise ConfigError(text) from exc
+
+
+def load_bus_faults(path: Path | str) -> tuple[BusFaultRule, ...]:
+    """The rules of a YAML file: a list of rules, or a mapping with a ``bus_faults:`` list (a
+    scenario file works; its other fields are not read here)."""
+    source = Path(path)
+    data = read_yaml(source)
+    if isinstance(data, Mapping):
+        if "bus_faults" not in data:
+            raise ConfigError(f"{source}: expected a list of rules or a bus_faults: list, got none")
+        data = data["bus_faults"]
+    try:
+        return bus_faults_from_list(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
+
+
+def bus_fault_from_text(text: str, where: str = "--rule") -> BusFaultRule:
+    """One rule written as a YAML flow mapping, ``{kind: drop, frame: ECU_Position_2}``."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{where}: expected a YAML mapping, got {text!r}: {exc}") from exc
+    return bus_fault_rule(data, where)
+
+
+def _payload(value: Any, where: str) -> bytes:
+    text = str(value).replace(" ", "")
+    try:
+        return bytes.fromhex(text)
+    except ValueError:
+        raise ConfigError(
+            f"{where}: expected hex data bytes such as 'DEADBEEF00000000', got {value!r}"
+        ) from None
 
 
 def as_int(value: Any, where: str) -> int:
