@@ -12,6 +12,7 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   gateway    the diagnostic gateway of one agent (fault-status frames, recording)
   demo       the whole rig on the embedded bus (or one process per node on a real bus)
   replay     diagnose a recorded bus log offline, or play it onto a bus
+  inject     fault injector: drop, delay, duplicate, corrupt, replace, flood frames on a bus
   bench      the gateway's cost per cycle and the frame rate it sustains
 
 One module per command, as cantools' ``subparsers``: ``add_subparser(subparsers)`` adds the
@@ -38,6 +39,7 @@ from gateway.cli import (
     evaluate,
     fcc,
     gateway,
+    inject,
     replay,
     simulate,
     sweep,
@@ -65,6 +67,7 @@ COMMANDS: tuple[Command, ...] = (
     gateway,
     demo,
     replay,
+    inject,
     bench,
 )
 """The commands, in the order ``hil-fdi --help`` lists them."""

@@ -13,6 +13,7 @@ from gateway.fdi.telemetry import FaultEpisode, LatencyStats, SyncSummary, Timin
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import StatusObserver
 from gateway.runtime.rig import bus_outcomes
+from gateway.sim.bus_faults import BusFaultRule, RuleCounts
 from gateway.sim.outcome import Outcome
 from gateway.sim.scenario import Signals
 from gateway.workflows import Reporter
@@ -93,6 +94,40 @@ def _cell(v: object) -> str:
             return str(v)
         return f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.3e}"
     return str(v)
+
+
+BUS_FAULT_HEADERS = [
+    "rule",
+    "matched",
+    "applied",
+    "dropped",
+    "delayed",
+    "duplicated",
+    "modified",
+    "flooded",
+    "never sent",
+]
+
+
+def bus_fault_table(counts: Sequence[RuleCounts]) -> str:
+    """What each bus fault did (``never sent``: held at the end, due after the run)."""
+    rows: list[list[object]] = []
+    for c in counts:
+        name = c.rule.describe() if isinstance(c.rule, BusFaultRule) else "jitter"
+        rows.append(
+            [
+                name,
+                c.matched,
+                c.applied,
+                c.dropped,
+                c.delayed,
+                c.duplicated,
+                c.modified,
+                c.flooded,
+                c.undelivered,
+            ]
+        )
+    return table(BUS_FAULT_HEADERS, rows)
 
 
 OUTCOME_HEADERS = [

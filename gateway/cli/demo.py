@@ -26,7 +26,13 @@ from gateway.cli._options import (
     int_in,
     open_bus,
 )
-from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis, timing_table
+from gateway.cli._output import (
+    REPORTER,
+    ProgressLine,
+    bus_diagnosis,
+    bus_fault_table,
+    timing_table,
+)
 from gateway.errors import ConfigError
 from gateway.fdi.telemetry import FaultEpisode
 from gateway.logs.buslog import BusLogWriter, open_log
@@ -35,6 +41,7 @@ from gateway.runtime.jitter import BusJitter, JitterCounts
 from gateway.runtime.node import GatewayNode, Shutdown, StatusObserver
 from gateway.runtime.rig import build_and_run
 from gateway.runtime.watch import TimingWatcher
+from gateway.sim.bus_faults import RuleCounts
 from gateway.sim.scenario import Scenario, Signals
 from gateway.store.artifacts import load_fault_episodes, save_timing, timing_path
 from gateway.store.config import load_scenario, load_system, preset_path
@@ -152,6 +159,7 @@ def _print_summary(
     log: BusLogWriter | None = None,
     jitter: str | None = None,
     timing: str | None = None,
+    bus_faults: Sequence[RuleCounts] = (),
 ) -> int:
     outcome_table, verdict, code = bus_diagnosis(system, observer, signals, cycles)
     print(
@@ -169,6 +177,9 @@ def _print_summary(
     )
     if jitter is not None:
         print(jitter)
+    if bus_faults:
+        print("\nbus faults on the embedded bus (the scenario's bus_faults):")
+        print(bus_fault_table(bus_faults))
     for i, g in gateways.items():
         print(
             f"gateway {i}: {g.reports} cycles, bad frames {g.counters.bad or 0},"
@@ -201,6 +212,12 @@ def _do_demo(args: argparse.Namespace) -> int:
     hil_codec(system)
     scenario_path = args.scenario or preset_path(DEMO_SCENARIO)
     scenario = load_scenario(scenario_path)
+    if scenario.bus_faults and not embedded:
+        raise ConfigError(
+            f"{scenario_path}: bus_faults: expected the embedded bus (no --interface/--channel),"
+            f" got {len(scenario.bus_faults)} rules with a real bus: run hil-fdi inject with"
+            " the same file between the bus segments"
+        )
     designs = ensure_design(system, args.design or DEFAULT_DESIGN, REPORTER)
     thresholds = ensure_thresholds(
         system, designs, args.thresholds or DEFAULT_THRESHOLDS, load_scenario(), REPORTER
@@ -247,6 +264,7 @@ def _do_demo(args: argparse.Namespace) -> int:
                 log,
                 None if jitter is None or run.jitter is None else _jitter_line(jitter, run.jitter),
                 _watcher_timing(watcher, faults, out_dir, EMBEDDED_CLOCK),
+                run.bus_faults,
             )
         return _demo_processes(args, system, scenario, scenario_path, out_dir, recording_id, log)
     finally:
