@@ -515,12 +515,13 @@ class FrameCodec:
         lowest = f.raw_min * f.scale + f.offset
         highest = f.raw_max * f.scale + f.offset
         where = f"{layout.name}.{signal}"
-        if not math.isfinite(raw) or not f.raw_min - 0.5 <= raw <= f.raw_max + 0.5:
+        if f.choices is not None:
+            if not (math.isfinite(raw) and raw == round(raw) and round(raw) in f.choices):
+                raise ConfigError(f"{where}: expected {f.describe_range()}, got {value!r}")
+        elif not (math.isfinite(raw) and f.raw_min - 0.5 <= raw <= f.raw_max + 0.5):
             raise ConfigError(
                 f"{where}: expected a value in [{lowest:g}, {highest:g}], got {value!r}"
             )
-        if f.choices is not None and round(raw) not in f.choices:
-            raise ConfigError(f"{where}: expected {f.describe_range()}, got {value!r}")
 
     def raw_signal(self, frame_id: int, data: bytes, signal: str) -> int:
         """The raw value of ``signal`` in the data of frame ``frame_id`` (not checked)."""

@@ -417,7 +417,12 @@ def bus_fault_from_text(text: str, where: str = "--rule") -> BusFaultRule:
 
 
 def _payload(value: Any, where: str) -> bytes:
-    text = str(value).replace(" ", "")
+    if not isinstance(value, str):
+        # YAML reads 0102 as a number (octal 66): only a string says which bytes are meant.
+        raise ConfigError(
+            f"{where}: expected hex data bytes as a string, e.g. '0102' in quotes, got {value!r}"
+        )
+    text = value.replace(" ", "")
     try:
         return bytes.fromhex(text)
     except ValueError:
