@@ -280,18 +280,25 @@ class BusFaultRule:
             parts.append(f"every {self.every}")
         if self.probability != 1.0:
             parts.append(f"p {self.probability:g} seed {self.seed}")
-        detail = {
-            "delay": f"by {self.cycles} cycles" if self.cycles is not None else f"by {self.ms} ms",
-            "duplicate": f"x{self.copies or 1}",
-            "freeze_alive": f"alive {'first' if self.alive is None else self.alive}",
-            "corrupt_crc": f"xor 0x{self.xor or 0xFF:02X}",
-            "replace": f"{self.signal} = {self.value:g}" if self.value is not None else "",
-            "flood": f"{self.rate_hz:g} frames/s"
-            + ("" if self.duration_s is None else f" for {self.duration_s:g} s"),
-        }.get(self.kind, "")
-        if detail:
-            parts.append(detail)
+        parts += self._details()
         return ", ".join(parts)
+
+    def _details(self) -> list[str]:
+        kind = self.kind
+        if kind == "delay":
+            return [f"by {self.cycles} cycles" if self.cycles is not None else f"by {self.ms:g} ms"]
+        if kind == "duplicate":
+            return [f"copies {self.copies or 1}"]
+        if kind == "freeze_alive":
+            return [f"alive {'of the first frame' if self.alive is None else self.alive}"]
+        if kind == "corrupt_crc":
+            return [f"xor 0x{self.xor or 0xFF:02X}"]
+        if kind == "replace":
+            return [f"{self.signal} = {self.value:g}"]
+        if kind == "flood":
+            during = "" if self.duration_s is None else f" for {self.duration_s:g} s"
+            return [f"{self.rate_hz:g} frames/s{during}"]
+        return []
 
 
 def _end(value: float | None) -> str:

@@ -396,3 +396,26 @@ def _msg(frame: RawFrame):  # type: ignore[no-untyped-def]
     import can
 
     return can.Message(arbitration_id=frame.frame_id, is_extended_id=False, data=frame.data)
+
+
+def test_every_kind_describes_itself_for_the_summary() -> None:
+    rules = [
+        _rule(kind="drop", frame="ECU_Position_2", from_cycle=3, until_cycle=6),
+        _rule(kind="delay", frame=POS2, ms=2.5, probability=0.5, seed=4),
+        _rule(kind="delay", frame=POS2, cycles=2, every=3),
+        _rule(kind="duplicate", frame=POS2),
+        _rule(kind="freeze_alive", frame=POS2, from_s=1.0),
+        _rule(kind="corrupt_crc", frame=POS2, xor=1),
+        _rule(kind="replace", frame=POS2, signal="Position", value=0.5),
+        _rule(kind="flood", frame=0x050, rate_hz=5000.0, duration_s=0.1),
+    ]
+    assert [r.describe() for r in rules] == [
+        "drop ECU_Position_2, cycles 3..6",
+        "delay 0x112, p 0.5 seed 4, by 2.5 ms",
+        "delay 0x112, every 3, by 2 cycles",
+        "duplicate 0x112, copies 1",
+        "freeze_alive 0x112, 1..end s, alive of the first frame",
+        "corrupt_crc 0x112, xor 0x01",
+        "replace 0x112, Position = 0.5",
+        "flood 0x050, 5000 frames/s for 0.1 s",
+    ]
