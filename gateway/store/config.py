@@ -54,6 +54,48 @@ def load_system(path: Path | str | None = None) -> SystemConfig:
         raise ConfigError(f"{source}: {exc}") from exc
 
 
+# The parameter that six.yaml varies between two actuators of one kind (a manufacturing tolerance).
+_TOLERANCE_PARAMETER = {"EMA": "R_EM", "EHSA": "K_Q", "EHA": "R_EH"}
+SWEEP_TOPOLOGIES = ("complete", "ring")
+
+
+def replicated_system(agents: int, topology: str = "complete") -> SystemConfig:
+    """``agents`` actuators made from ``six.yaml``'s six, for measuring how the design scales.
+
+    Agent ``i`` is ``six.yaml``'s agent ``(i - 1) % 6 + 1``; in its ``r``-th repetition
+    (``r = (i - 1) // 6``) the parameter that ``six.yaml`` varies for its kind (``R_EM``,
+    ``K_Q`` or ``R_EH``) is multiplied by a further ``1 + 0.01 r``, so that no two agents are
+    identical. ``topology`` is ``"complete"`` (every agent sees every other) or ``"ring"``
+    (agent ``i`` sees ``i + 1`` and ``i - 1``, modulo ``agents``).
+    """
+    if isinstance(agents, bool) or not isinstance(agents, int) or agents < 2:
+        raise ConfigError(f"agents: expected an integer of at least 2, got {agents!r}")
+    if topology not in SWEEP_TOPOLOGIES:
+        raise ConfigError(
+            f"topology: expected one of {', '.join(SWEEP_TOPOLOGIES)}, got {topology!r}"
+        )
+    data = dict(read_yaml(preset_path("six.yaml")))
+    templates = data["agents"]
+    entries = []
+    for i in range(1, agents + 1):
+        entry = dict(templates[(i - 1) % len(templates)])
+        repetition = (i - 1) // len(templates)
+        if repetition:
+            name = _TOLERANCE_PARAMETER[entry["kind"]]
+            scale = dict(entry.get("parameter_scale", {}))
+            scale[name] = float(scale.get(name, 1.0)) * (1.0 + 0.01 * repetition)
+            entry["parameter_scale"] = scale
+            entry["name"] = f"{entry['name']} #{repetition + 1}"
+        entry["id"] = i
+        entries.append(entry)
+    data["agents"] = entries
+    if topology == "complete":
+        data.pop("topology", None)
+    else:
+        data["topology"] = {i: [i % agents + 1, (i - 2) % agents + 1] for i in range(1, agents + 1)}
+    return system_from_mapping(data)
+
+
 def _with_base(source: Path, data: Any, depth: int) -> Any:
     if not isinstance(data, Mapping) or "base" not in data:
         return data

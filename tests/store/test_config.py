@@ -12,7 +12,12 @@ import yaml
 from gateway.errors import ConfigError
 from gateway.model.agents import AgentModel
 from gateway.model.system import SystemConfig
-from gateway.store.config import load_system, preset_path, system_from_mapping
+from gateway.store.config import (
+    load_system,
+    preset_path,
+    replicated_system,
+    system_from_mapping,
+)
 
 
 def _preset() -> dict[str, Any]:
@@ -119,3 +124,23 @@ def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
 def test_agent_model_rejects_non_finite_values() -> None:
     with pytest.raises(ConfigError, match=r"agents\.1\.A: expected finite numbers"):
         AgentModel(1, "EMA", [[float("nan")]], [1.0], [1.0], [1.0], [[1.0]], 1e-3, 1.0)
+
+
+def test_replicated_system_repeats_six_yaml_with_distinct_agents() -> None:
+    six = load_system(preset_path("six.yaml"))
+    sweep = replicated_system(14, "complete")
+    assert sweep.agent_ids == tuple(range(1, 15))
+    assert sweep.topology.neighbours[3] == tuple(j for j in range(1, 15) if j != 3)
+    # The first six are six.yaml's agents; agents 7 and 13 are agent 1 with R_EM x1.01, x1.02.
+    np.testing.assert_array_equal(sweep.models[2].A, six.models[2].A)
+    first, again, third = sweep.models[1], sweep.models[7], sweep.models[13]
+    assert first.kind == again.kind == third.kind == "EMA"
+    assert len({m.A.tobytes() for m in (first, again, third)}) == 3
+    assert len({m.A.tobytes() for m in sweep.models.values()}) == 14
+    ring = replicated_system(5, "ring")
+    assert ring.topology.neighbours[1] == (2, 5)
+    assert ring.topology.neighbours[5] == (1, 4)
+    with pytest.raises(ConfigError, match="topology: expected one of complete, ring"):
+        replicated_system(4, "star")
+    with pytest.raises(ConfigError, match="agents: expected an integer of at least 2"):
+        replicated_system(1)
