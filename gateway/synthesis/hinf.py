@@ -24,6 +24,15 @@ powers of two, no permutation); the transfer function, hence the norm, does not 
 Evaluating ``G`` (the input checks, that balancing, :func:`frequency_response`) lives in
 :mod:`gateway.synthesis.hinf_response`; this module searches and certifies the supremum.
 
+A system whose matrices are block-diagonal after a permutation (exact zeros between the blocks,
+found by :func:`gateway.synthesis.hinf_blocks.diagonal_blocks`, never assumed) has the largest
+of its blocks' norms and the union of their spectra, so both are computed block by block, each
+block through the steps above on its own poles and its own balancing. A gateway's closed loop
+has one block per monitored agent: the cost grows with the number of agents, not with the cube
+of the states. A system without that structure is one block: the computation is the same, on
+the whole system. Blocks repeated bit for bit (an agent's block in every gateway that monitors
+it) are computed once when the caller passes a :class:`BlockCache`.
+
 References
 ----------
 S. Boyd, V. Balakrishnan, P. Kabamba, "A bisection method for computing the H∞ norm of a
@@ -34,6 +43,7 @@ matrix", Systems & Control Letters 14 (1990) 287-293.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -44,6 +54,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
 from gateway.errors import ConfigError, SynthesisError
+from gateway.synthesis.hinf_blocks import diagonal_blocks
 from gateway.synthesis.hinf_response import (
     ComplexArray,
     FloatArray,
@@ -56,7 +67,14 @@ from gateway.synthesis.hinf_response import (
     sigma_max,
 )
 
-__all__ = ["HinfNorm", "frequency_response", "hinf_norm", "spectral_abscissa", "spectral_radius"]
+__all__ = [
+    "BlockCache",
+    "HinfNorm",
+    "frequency_response",
+    "hinf_norm",
+    "spectral_abscissa",
+    "spectral_radius",
+]
 
 _EPS = float(np.finfo(np.float64).eps)
 # An eigenvalue of H(gamma) is taken as imaginary when |Re λ| <= _IMAG_RTOL |λ| + _IMAG_ATOL ‖H‖.
@@ -115,6 +133,7 @@ def hinf_norm(
     dt: float | None = None,
     *,
     rtol: float = 1e-6,
+    cache: BlockCache | None = None,
 ) -> HinfNorm:
     """H∞ norm of ``G = C (sI - A)⁻¹ B + D`` (or ``z`` for discrete time), with a certificate.
 
@@ -128,12 +147,17 @@ def hinf_norm(
     rtol:
         Relative gap allowed between the certified upper bound and the attained lower bound.
         Below about 1e-12 it asks for more than double precision resolves.
+    cache:
+        Blocks already computed by earlier calls (see :class:`BlockCache`), and where this
+        call's blocks are kept; ``None`` computes every block.
 
     Returns
     -------
     HinfNorm
         ``value == upper``; ``lower`` is attained at ``peak_frequency``. For an unstable ``A``
-        every bound is ``math.inf`` and ``stable`` is ``False`` (nothing is raised).
+        every bound is ``math.inf`` and ``stable`` is ``False`` (nothing is raised). A
+        block-diagonal system (see the module docstring) gets the largest block's ``lower``
+        and ``peak_frequency`` and the largest block's ``upper``.
 
     Raises
     ------
@@ -153,17 +177,94 @@ def hinf_norm(
     if a.shape[0] == 0 or b.shape[1] == 0 or c.shape[0] == 0:
         gain = sigma_max(d)
         return HinfNorm(gain, gain, gain, 0.0, True)
-    plant = balanced(a, b, c, d, discrete=discrete)
-    poles = np.asarray(np.linalg.eigvals(plant.A), dtype=np.complex128)
+    norm = cache.norm if cache is not None else _block_norm
+    parts = [
+        norm(
+            a[np.ix_(block.states, block.states)],
+            b[np.ix_(block.states, block.inputs)],
+            c[np.ix_(block.outputs, block.states)],
+            d[np.ix_(block.outputs, block.inputs)],
+            discrete=discrete,
+            rtol=rtol,
+        )
+        for block in diagonal_blocks(a, b, c, d)
+    ]
+    poles = np.concatenate([part.poles for part in parts])
     if not _is_stable(poles, discrete=discrete):
         worst = _least_stable_frequency(poles, discrete=discrete)
         return HinfNorm(math.inf, math.inf, math.inf, worst * to_rad_s, False)
+    # G is block-diagonal: its norm is its largest block's, attained where that block peaks.
+    best = max(parts, key=lambda part: part.lower)
+    upper = max(part.upper for part in parts)
+    return HinfNorm(upper, best.lower, upper, best.peak * to_rad_s, True)
+
+
+@dataclass(frozen=True, slots=True)
+class _BlockNorm:
+    """Poles and norm bounds of one diagonal block (frequency in rad/s, or rad/sample)."""
+
+    poles: ComplexArray
+    upper: float
+    lower: float
+    peak: float
+
+
+class BlockCache:
+    """Norms of diagonal blocks already computed, for :func:`hinf_norm` calls that share blocks.
+
+    The closed loops of the gateways that monitor one agent contain that agent's block bit for
+    bit (all-to-all: N gateways, N² blocks, N distinct ones). A block is looked up by a digest
+    of its exact matrices and of the options, so a hit is the same input as the computation it
+    replaces. A cache lives as long as its owner keeps it (one design run, say).
+    """
+
+    __slots__ = ("_norms",)
+
+    def __init__(self) -> None:
+        self._norms: dict[bytes, _BlockNorm] = {}
+
+    def __len__(self) -> int:
+        return len(self._norms)
+
+    def norm(
+        self,
+        a: FloatArray,
+        b: FloatArray,
+        c: FloatArray,
+        d: FloatArray,
+        *,
+        discrete: bool,
+        rtol: float,
+    ) -> _BlockNorm:
+        """:func:`_block_norm`, computed once per distinct block."""
+        digest = hashlib.blake2b(repr((a.shape, b.shape, c.shape, discrete, rtol)).encode())
+        for matrix in (a, b, c, d):
+            digest.update(np.ascontiguousarray(matrix).tobytes())
+        key = digest.digest()
+        known = self._norms.get(key)
+        if known is None:
+            known = self._norms[key] = _block_norm(a, b, c, d, discrete=discrete, rtol=rtol)
+        return known
+
+
+def _block_norm(
+    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, *, discrete: bool, rtol: float
+) -> _BlockNorm:
+    if a.shape[0] == 0:
+        # A part of D alone: a constant gain, at every frequency.
+        gain = sigma_max(d)
+        return _BlockNorm(np.zeros(0, dtype=np.complex128), gain, gain, 0.0)
+    plant = balanced(a, b, c, d, discrete=discrete)
+    poles = np.asarray(np.linalg.eigvals(plant.A), dtype=np.complex128)
+    if b.shape[1] == 0 or c.shape[0] == 0 or not _is_stable(poles, discrete=discrete):
+        # No input or no output: G of the block is zero, its poles still count for stability.
+        return _BlockNorm(poles, 0.0, 0.0, 0.0)
     lower, peak = _grid_peak(plant, poles)
     if lower == 0.0:
         # G vanishes at hundreds of points, more than twice its degree: G is identically zero.
-        return HinfNorm(0.0, 0.0, 0.0, 0.0, True)
+        return _BlockNorm(poles, 0.0, 0.0, 0.0)
     upper, lower, peak = _certify(plant, poles, lower, peak, rtol)
-    return HinfNorm(upper, lower, upper, peak * to_rad_s, True)
+    return _BlockNorm(poles, upper, lower, peak)
 
 
 def spectral_radius(A: ArrayLike) -> float:
@@ -186,8 +287,14 @@ def _eigenvalues(A: ArrayLike) -> ComplexArray:
         raise ConfigError(f"A: expected a square matrix, got {a.shape[0]}x{a.shape[1]}")
     if a.size == 0:
         return np.zeros(0, dtype=np.complex128)
-    balanced = sla.matrix_balance(a, permute=False)[0]
-    return np.asarray(np.linalg.eigvals(balanced), dtype=np.complex128)
+    none = np.zeros((a.shape[0], 0))
+    # The spectrum of a block-diagonal matrix is the union of its blocks' (diagonal_blocks).
+    parts = []
+    for block in diagonal_blocks(a, none, none.T, np.zeros((0, 0))):
+        part = a[np.ix_(block.states, block.states)]
+        part = sla.matrix_balance(part, permute=False)[0]
+        parts.append(np.asarray(np.linalg.eigvals(part), dtype=np.complex128))
+    return np.concatenate(parts)
 
 
 # --- stability ------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ from gateway.model.system import PaperParameters, SystemConfig
 from gateway.synthesis.design import FilterDesign, Method
 from gateway.synthesis.discrete import design_block, discrete_design
 from gateway.synthesis.paper import paper_design
-from gateway.synthesis.verify import verify
+from gateway.synthesis.verify import SharedWork, verify
 
 Progress = Callable[[str], None]
 
@@ -58,6 +58,7 @@ class DiscreteSynthesis:
                 system.models[j], system.frame_period, system.reference_bandwidth_hz[j]
             )
         outcomes = []
+        shared = SharedWork.of(system.models, system.frame_period)
         for i in system.agent_ids:
             if progress:
                 progress(f"verifying the filter of gateway {i}")
@@ -69,7 +70,7 @@ class DiscreteSynthesis:
                 blocks,
                 system.model_hash,
             )
-            d = verify(d, system.models, system.paper.lambdas)
+            d = verify(d, system.models, system.paper.lambdas, shared)
             outcomes.append(DesignOutcome(i, "discrete", d, d.status, d.solve_time))
         return outcomes
 

@@ -16,11 +16,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg as sla
 
+from gateway.errors import ConfigError
 from gateway.model.agents import AgentModel, FloatArray
-from gateway.model.lti import balancing_scale, discretize
+from gateway.model.lti import DiscreteAgent, balancing_scale, discretize
 from gateway.model.topology import relative_output_map
 from gateway.synthesis.design import FilterDesign, Norms, Verification
-from gateway.synthesis.hinf import hinf_norm, spectral_abscissa, spectral_radius
+from gateway.synthesis.hinf import BlockCache, hinf_norm, spectral_abscissa, spectral_radius
 
 RELATIVE_TOLERANCE = 0.01
 # A channel certified to be exactly zero (T_ru of the discrete design) may show rounding only.
@@ -43,14 +44,44 @@ class ClosedLoop:
     D_e: dict[str, FloatArray]
 
 
-def closed_loop(design: FilterDesign, models: Mapping[int, AgentModel]) -> ClosedLoop:
+@dataclass(frozen=True, slots=True)
+class SharedWork:
+    """What verifying the gateways of one system can share, made by :meth:`of`.
+
+    With all-to-all monitoring every agent is a member of every gateway's closed loop (N
+    gateways, N² member blocks). ``sampled`` holds each agent sampled once at the frame period
+    (N matrix exponentials instead of N²); ``blocks`` the norm of each distinct closed-loop
+    block (an agent's block is the same, bit for bit, in every gateway that monitors it).
+    """
+
+    dt: float | None
+    sampled: Mapping[int, DiscreteAgent]
+    blocks: BlockCache
+
+    @classmethod
+    def of(cls, models: Mapping[int, AgentModel], dt: float | None) -> SharedWork:
+        """Sample every agent at ``dt`` (``None``: a continuous design, nothing to sample)."""
+        sampled = {} if dt is None else {j: discretize(m, dt) for j, m in models.items()}
+        return cls(dt, sampled, BlockCache())
+
+
+def closed_loop(
+    design: FilterDesign,
+    models: Mapping[int, AgentModel],
+    shared: SharedWork | None = None,
+) -> ClosedLoop:
     """Closed loop of ``design`` with the virtual model of its members.
 
     Plant states are balanced per agent (a similarity: norms do not change). For the discrete
     method the disturbance is normalised by each agent's bound and quantisation noise is an
     input (unit variance-equivalent ``n / σ_n``); the paper's design is verified in its own
-    terms (raw ``d``, no sensor noise).
+    terms (raw ``d``, no sensor noise). With ``shared`` (made for the design's period) the
+    members are not sampled again.
     """
+    if shared is not None and shared.dt != design.dt:
+        raise ConfigError(
+            f"shared.dt: expected the design's period {design.dt!r}, got {shared.dt!r}"
+        )
     members = design.members
     discrete = design.dt is not None
     blocks_a, blocks_bf, blocks_bd, blocks_bu, blocks_c = [], [], [], [], []
@@ -59,7 +90,7 @@ def closed_loop(design: FilterDesign, models: Mapping[int, AgentModel]) -> Close
         model = models[j]
         if discrete:
             assert design.dt is not None
-            d = discretize(model, design.dt)
+            d = shared.sampled[j] if shared is not None else discretize(model, design.dt)
             a, b_u, b_d, b_f, c = d.A, d.B_u, d.B_d, d.B_f, d.C
             b_d = b_d * model.disturbance_bound
             noise.append(model.position_resolution / np.sqrt(12.0))
@@ -105,30 +136,49 @@ def closed_loop(design: FilterDesign, models: Mapping[int, AgentModel]) -> Close
     d_r = {"f": zero, "d": zero, "u": zero}
     d_e = {"f": -k @ d_m, "d": zero, "u": zero}
     if discrete:
-        noise_in = z_map @ np.diag(noise)
-        b["n"] = stack(np.zeros((n_p, m)), design.B_z @ noise_in, zeros_m)
-        d_r["n"] = design.D_z @ noise_in
+        # (B_z Z) first, as in A: Z has entries 0 and ±1, so B_z Z keeps the exact zeros between
+        # the agents' blocks; B_z (Z diag(σ)) would leave rounding residues (1e-20) there,
+        # which join the blocks (gateway.synthesis.hinf_blocks) and cost the dense computation.
+        noise_in = np.diag(noise)
+        b["n"] = stack(np.zeros((n_p, m)), design.B_z @ z_map @ noise_in, zeros_m)
+        d_r["n"] = design.D_z @ z_map @ noise_in
         d_e["n"] = d_r["n"]
     return ClosedLoop(design.dt, a_cl, b, c_r, c_e, d_r, d_e)
 
 
-def channel_norm(loop: ClosedLoop, inputs: tuple[str, ...], *, matched: bool) -> float:
-    """H∞ norm from the input groups ``inputs`` to ``r - K M f`` (matched) or to ``r``."""
+def channel_norm(
+    loop: ClosedLoop,
+    inputs: tuple[str, ...],
+    *,
+    matched: bool,
+    blocks: BlockCache | None = None,
+) -> float:
+    """H∞ norm from the input groups ``inputs`` to ``r - K M f`` (matched) or to ``r``.
+
+    ``blocks``: the norms of closed-loop blocks already computed (see :class:`SharedWork`).
+    """
     present = [g for g in inputs if g in loop.B]
     b = np.hstack([loop.B[g] for g in present])
     c = loop.C_e if matched else loop.C_r
     d_src = loop.D_e if matched else loop.D_r
     d = np.hstack([d_src[g] for g in present])
-    return hinf_norm(loop.A, b, c, d, loop.dt).value
+    return hinf_norm(loop.A, b, c, d, loop.dt, cache=blocks).value
 
 
 def verify(
     design: FilterDesign,
     models: Mapping[int, AgentModel],
     lambdas: tuple[float, float, float] = (1.0, 1.0, 1.0),
+    shared: SharedWork | None = None,
 ) -> FilterDesign:
-    """Return ``design`` with its :class:`Verification` filled in (never raises)."""
-    loop = closed_loop(design, models)
+    """Return ``design`` with its :class:`Verification` filled in.
+
+    A design that fails is returned with the reasons, never raised. ``shared`` is the work
+    shared with the other gateways' verification (:class:`SharedWork`, made for the design's
+    period; for another period it is a :class:`~gateway.errors.ConfigError`).
+    """
+    loop = closed_loop(design, models, shared)
+    blocks = shared.blocks if shared is not None else None
     reasons: list[str] = []
     if design.dt is not None:
         radius = spectral_radius(loop.A)
@@ -158,10 +208,10 @@ def verify(
     else:
         disturbance = ("d", "n")
         verified = Norms(
-            fault=channel_norm(loop, ("f",), matched=True),
-            disturbance=channel_norm(loop, disturbance, matched=False),
-            command=channel_norm(loop, ("u",), matched=False),
-            joint=channel_norm(loop, ("f", *disturbance), matched=True),
+            fault=channel_norm(loop, ("f",), matched=True, blocks=blocks),
+            disturbance=channel_norm(loop, disturbance, matched=False, blocks=blocks),
+            command=channel_norm(loop, ("u",), matched=False, blocks=blocks),
+            joint=channel_norm(loop, ("f", *disturbance), matched=True, blocks=blocks),
         )
         for name in ("fault", "disturbance", "command", "joint"):
             got = getattr(verified, name)
