@@ -1,7 +1,10 @@
 """``hil-fdi bench``: the gateway's cost per cycle and the frame rate it sustains.
 
 The measuring is :func:`gateway.runtime.bench.gateway_cost`; this command prints its figures
-beside the bus's physical ceiling.
+beside the bus's physical ceiling. With ``--design`` it also designs and verifies systems of
+3, 6, 12 and 24 agents (:func:`gateway.store.config.replicated_system`, measured by
+:func:`gateway.runtime.bench.design_cost`) and prints how time and memory grow from one size to
+the next, measured in the same run.
 """
 
 from __future__ import annotations
@@ -13,8 +16,13 @@ from typing import TYPE_CHECKING
 from gateway.bus.load import bus_load
 from gateway.cli._options import add_config_argument
 from gateway.cli._output import REPORTER, table
-from gateway.runtime.bench import gateway_cost
-from gateway.store.config import load_scenario, load_system
+from gateway.runtime.bench import design_cost, gateway_cost
+from gateway.store.config import (
+    SWEEP_TOPOLOGIES,
+    load_scenario,
+    load_system,
+    replicated_system,
+)
 from gateway.workflows import (
     DEFAULT_DESIGN,
     DEFAULT_THRESHOLDS,
@@ -60,7 +68,80 @@ def _do_bench(args: argparse.Namespace) -> int:
         f"needed at {1 / system.frame_period:g} Hz: {1 / system.frame_period:,.0f} cycles/s"
         f" ({cost.frames_per_cycle / system.frame_period:,.0f} frames/s)"
     )
+    if args.design:
+        _design_sweep(args.agents, args.topology)
     return 0
+
+
+def _design_sweep(sizes: list[int], topologies: list[str]) -> None:
+    rows: list[list[object]] = []
+    since_start = False
+    for topology in topologies:
+        previous = None
+        for n in sizes:
+            REPORTER.note(f"bench: designing {n} agents ({topology})")
+            cost = design_cost(replicated_system(n, topology))
+            since_start = since_start or cost.peak_since_start
+            growth: list[float | None] = [None, None]
+            if previous is not None:
+                growth = [n / previous.agents, cost.seconds / previous.seconds]
+            rows.append(
+                [
+                    topology,
+                    n,
+                    cost.filter_states,
+                    round(cost.lmi_seconds, 2),
+                    round(cost.verify_seconds, 2),
+                    round(cost.seconds, 2),
+                    *[None if g is None else round(g, 2) for g in growth],
+                    round(cost.peak_rss_mib),
+                    cost.accepted,
+                ]
+            )
+            previous = cost
+    print(
+        "\ndesign (the deployed method): one LMI per agent, then every gateway's filter"
+        " assembled and verified"
+    )
+    headers = [
+        "topology",
+        "agents",
+        "filter states",
+        "LMIs s",
+        "verify s",
+        "total s",
+        "x agents",
+        "x time",
+        "peak RSS MiB",
+        "accepted",
+    ]
+    print(table(headers, rows))
+    print(
+        "x agents, x time: against the row above (the same run); peak RSS: of this process"
+        + (" since it started" if since_start else " during that design")
+    )
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(v) for v in text.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or any(n < 2 for n in sizes):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated agent counts of at least 2, got {text!r}"
+        )
+    return sizes
+
+
+def _topologies(text: str) -> list[str]:
+    names = text.split(",")
+    unknown = [t for t in names if t not in SWEEP_TOPOLOGIES]
+    if unknown:
+        raise argparse.ArgumentTypeError(
+            f"expected topologies among {', '.join(SWEEP_TOPOLOGIES)}, got {unknown}"
+        )
+    return names
 
 
 def add_subparser(subparsers: Subparsers) -> None:
@@ -73,4 +154,22 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     add_config_argument(p)
     p.add_argument("--cycles", type=int, default=20000, help="cycles to time (default 20000)")
+    p.add_argument(
+        "--design",
+        action="store_true",
+        help="also time the design and its verification for several numbers of agents",
+    )
+    p.add_argument(
+        "--agents",
+        type=_sizes,
+        default=[3, 6, 12, 24],
+        help="with --design: agent counts, comma-separated (default 3,6,12,24)",
+    )
+    p.add_argument(
+        "--topology",
+        type=_topologies,
+        default=["complete"],
+        help="with --design: complete (all-to-all), ring, or both comma-separated"
+        " (default complete)",
+    )
     p.set_defaults(func=_do_bench)

@@ -1,13 +1,15 @@
-"""What one gateway costs per cycle, stage by stage (``hil-fdi bench`` prints it).
+"""What one gateway costs per cycle, stage by stage, and what a design costs (``hil-fdi bench``).
 
 The frames one gateway receives are made beforehand by the simulated FCC and ECUs, so only the
 gateway is timed: decoding, alignment with the filter and decision, encoding of its own frames
 and the Rerun recording. The figures are wall-clock times of this process; nothing here asserts
-a limit on them.
+a limit on them. :func:`design_cost` times the deployed design of a whole system (its LMIs and
+its verification) and the process's peak memory meanwhile.
 """
 
 from __future__ import annotations
 
+import resource
 import tempfile
 import time
 from collections.abc import Mapping
@@ -132,3 +134,67 @@ def gateway_cost(
         recorder.close()
         cost["record"] += clock() - t0
     return GatewayCost(i, cycles, sum(len(b) for b in frames), sent, cost)
+
+
+@dataclass(frozen=True, slots=True)
+class DesignCost:
+    """Wall-clock seconds and peak memory of the deployed design of one system.
+
+    ``peak_rss_mib`` is the process's peak resident set during the design (Linux: the high-water
+    mark reset before it); where it cannot be reset it is the peak since the process started,
+    and ``peak_since_start`` says so.
+    """
+
+    agents: int
+    filter_states: int  # of the largest gateway filter
+    lmi_seconds: float
+    verify_seconds: float
+    peak_rss_mib: float
+    peak_since_start: bool
+    accepted: bool
+
+    @property
+    def seconds(self) -> float:
+        return self.lmi_seconds + self.verify_seconds
+
+
+def design_cost(system: SystemConfig) -> DesignCost:
+    """Design and verify every gateway of ``system`` (the deployed method), timing both parts."""
+    from gateway.synthesis.methods import DiscreteSynthesis  # noqa: PLC0415 (cvxpy: slow import)
+
+    reset = _reset_peak_rss()
+    clock = time.perf_counter
+    t0 = clock()
+    blocks = DiscreteSynthesis.blocks(system)
+    t1 = clock()
+    outcomes = DiscreteSynthesis.gateways(system, blocks)
+    t2 = clock()
+    designs = [o.design for o in outcomes if o.design is not None]
+    return DesignCost(
+        agents=len(system.agent_ids),
+        filter_states=max((d.n_states for d in designs), default=0),
+        lmi_seconds=t1 - t0,
+        verify_seconds=t2 - t1,
+        peak_rss_mib=_peak_rss_mib(),
+        peak_since_start=not reset,
+        accepted=len(designs) == len(outcomes) and all(o.accepted for o in outcomes),
+    )
+
+
+def _reset_peak_rss() -> bool:
+    """Reset this process's peak resident set (Linux ``clear_refs`` 5); ``False`` if not."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5", encoding="ascii")
+    except OSError:
+        return False
+    return True
+
+
+def _peak_rss_mib() -> float:
+    try:
+        for line in Path("/proc/self/status").read_text(encoding="ascii").splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux

@@ -66,7 +66,7 @@ def replicated_system(agents: int, topology: str = "complete") -> SystemConfig:
     (``r = (i - 1) // 6``) the parameter that ``six.yaml`` varies for its kind (``R_EM``,
     ``K_Q`` or ``R_EH``) is multiplied by a further ``1 + 0.01 r``, so that no two agents are
     identical. ``topology`` is ``"complete"`` (every agent sees every other) or ``"ring"``
-    (agent ``i`` sees ``i + 1`` and ``i - 1``, modulo ``agents``).
+    (agent ``i`` sees ``i + 1`` and ``i - 1``, modulo ``agents``; with two agents, the other).
     """
     if isinstance(agents, bool) or not isinstance(agents, int) or agents < 2:
         raise ConfigError(f"agents: expected an integer of at least 2, got {agents!r}")
@@ -92,7 +92,8 @@ def replicated_system(agents: int, topology: str = "complete") -> SystemConfig:
     if topology == "complete":
         data.pop("topology", None)
     else:
-        data["topology"] = {i: [i % agents + 1, (i - 2) % agents + 1] for i in range(1, agents + 1)}
+        ring = {i: [i % agents + 1, (i - 2) % agents + 1] for i in range(1, agents + 1)}
+        data["topology"] = {i: list(dict.fromkeys(seen)) for i, seen in ring.items()}
     return system_from_mapping(data)
 
 

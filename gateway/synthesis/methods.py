@@ -14,7 +14,7 @@ from typing import Protocol
 
 from gateway.model.system import PaperParameters, SystemConfig
 from gateway.synthesis.design import FilterDesign, Method
-from gateway.synthesis.discrete import design_block, discrete_design
+from gateway.synthesis.discrete import BlockDesign, design_block, discrete_design
 from gateway.synthesis.paper import paper_design
 from gateway.synthesis.verify import SharedWork, verify
 
@@ -50,6 +50,11 @@ class DiscreteSynthesis:
     method: Method = "discrete"
 
     def design(self, system: SystemConfig, progress: Progress | None = None) -> list[DesignOutcome]:
+        return self.gateways(system, self.blocks(system, progress), progress)
+
+    @staticmethod
+    def blocks(system: SystemConfig, progress: Progress | None = None) -> dict[int, BlockDesign]:
+        """The LMIs: one block per agent."""
         blocks = {}
         for j in system.agent_ids:
             if progress:
@@ -57,6 +62,15 @@ class DiscreteSynthesis:
             blocks[j] = design_block(
                 system.models[j], system.frame_period, system.reference_bandwidth_hz[j]
             )
+        return blocks
+
+    @staticmethod
+    def gateways(
+        system: SystemConfig,
+        blocks: dict[int, BlockDesign],
+        progress: Progress | None = None,
+    ) -> list[DesignOutcome]:
+        """Every gateway's filter assembled from ``blocks`` and verified independently."""
         outcomes = []
         shared = SharedWork.of(system.models, system.frame_period)
         for i in system.agent_ids:

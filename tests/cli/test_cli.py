@@ -95,6 +95,20 @@ def test_bench_prints_its_figures(
     assert main(["bench", "--cycles", "300"]) == 0
     out = capsys.readouterr().out
     assert "frames/s per gateway" in out and "bus ceiling" in out
+    assert "design (the deployed method)" not in out  # the design sweep only with --design
+    sweep = ["--design", "--agents", "2,4", "--topology", "complete,ring"]
+    assert main(["bench", "--cycles", "300", *sweep]) == 0
+    out = capsys.readouterr().out
+    rows = [
+        r for r in (line.split() for line in out.splitlines()) if r[:1] in (["complete"], ["ring"])
+    ]
+    assert [(r[0], r[1], r[-1]) for r in rows] == [
+        ("complete", "2", "yes"),
+        ("complete", "4", "yes"),
+        ("ring", "2", "yes"),
+        ("ring", "4", "yes"),
+    ]
+    assert rows[1][6] == "2"  # x agents against the row above
 
 
 def test_gateway_refuses_a_design_for_another_configuration(

@@ -140,6 +140,7 @@ def test_replicated_system_repeats_six_yaml_with_distinct_agents() -> None:
     ring = replicated_system(5, "ring")
     assert ring.topology.neighbours[1] == (2, 5)
     assert ring.topology.neighbours[5] == (1, 4)
+    assert replicated_system(2, "ring").topology.neighbours[1] == (2,)
     with pytest.raises(ConfigError, match="topology: expected one of complete, ring"):
         replicated_system(4, "star")
     with pytest.raises(ConfigError, match="agents: expected an integer of at least 2"):
