@@ -15,6 +15,7 @@ import pytest
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
 from gateway.store.config import replicated_system
 from gateway.synthesis import hinf
@@ -204,3 +205,11 @@ def test_six_agents_all_to_all_verified_norms_equal_the_whole_closed_loops() -> 
     # Every gateway monitors all six agents (its closed loop is gateway 1's, the blocks in
     # another order); the whole closed loop of two of them is enough to compute densely.
     check_against_dense(found, system, dense=(1, 6))
+
+
+def test_shared_work_for_another_period_is_refused(
+    designs: dict[int, FilterDesign], system: SystemConfig
+) -> None:
+    shared = SharedWork.of(system.models, 2 * system.frame_period)
+    with pytest.raises(ConfigError, match=r"shared\.dt: expected the design's period 0\.001"):
+        verify(designs[1], system.models, system.paper.lambdas, shared)
