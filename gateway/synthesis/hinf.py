@@ -250,6 +250,7 @@ class BlockCache:
 def _block_norm(
     a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, *, discrete: bool, rtol: float
 ) -> _BlockNorm:
+    """One block through the module's steps: its poles, and its norm bounds if it is stable."""
     if a.shape[0] == 0:
         # A part of D alone: a constant gain, at every frequency.
         gain = sigma_max(d)
