@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -20,12 +21,17 @@ class PaperParameters:
 
     def __post_init__(self) -> None:
         for name, value in (("alpha", self.alpha), ("phi", self.phi)):
-            if not value > 0:
-                raise ConfigError(f"paper.{name}: expected a positive number, got {value!r}")
-        if len(self.lambdas) != 3 or not all(v > 0 for v in self.lambdas):
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"paper.{name}: expected a finite positive number, got {value!r}")
+        if len(self.lambdas) != 3 or not all(math.isfinite(v) and v > 0 for v in self.lambdas):
             raise ConfigError(
                 f"paper.lambdas: expected three positive weights, got {list(self.lambdas)!r}"
             )
+
+
+FRAME_PERIOD_RANGE = (1e-4, 1.0)
+"""Frame periods a system may have, in s: 10 kHz (a 1 Mbit/s bus carries about 7,500 of its
+frames per second) down to 1 Hz."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,9 +45,11 @@ class SystemConfig:
     paper: PaperParameters = field(default_factory=PaperParameters)
 
     def __post_init__(self) -> None:
-        if not self.frame_period > 0:
+        low, high = FRAME_PERIOD_RANGE
+        if not low <= self.frame_period <= high:
             raise ConfigError(
-                f"frame_period: expected a positive period in seconds, got {self.frame_period!r}"
+                f"frame_period: expected a period in [{low:g}, {high:g}] s,"
+                f" got {self.frame_period!r}"
             )
         if set(self.models) != set(self.topology.agent_ids):
             raise ConfigError(

@@ -32,6 +32,7 @@ command of cycle k until the next one; the discretised models assume the same).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -53,12 +54,36 @@ FAULT_KINDS: tuple[FaultKind, ...] = (
 )
 ADDITIVE_KINDS: tuple[FaultKind, ...] = ("step", "ramp", "oscillation", "loss_of_effectiveness")
 
+MAX_DURATION = 86_400.0
+"""Longest run a scenario may ask for, in s (a day; at 1 ms that is 86.4 M cycles)."""
+
+MAX_SAMPLES = 100_000_000
+"""Most samples (cycles x runs x agents) :func:`generate` makes at once: each of its signals
+is then at most 0.8 GB of float64. The campaigns' largest batch (180 calibration runs of
+61 s on six agents) is 66 M."""
+
+
+def _finite(value: float, where: str, expected: str) -> None:
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}: expected {expected}, got {value!r}")
+
 
 @dataclass(frozen=True, slots=True)
 class Sinusoid:
+    """``amplitude · sin(2π frequency_hz t + phase)``, a part of a command."""
+
     amplitude: float
     frequency_hz: float
     phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite(self.amplitude, "commands.amplitude", "a finite amplitude")
+        if not (math.isfinite(self.frequency_hz) and self.frequency_hz >= 0):
+            raise ConfigError(
+                f"commands.frequency_hz: expected a finite frequency >= 0 Hz,"
+                f" got {self.frequency_hz!r}"
+            )
+        _finite(self.phase, "commands.phase", "a finite phase in rad")
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,13 +108,14 @@ class FaultSpec:
             raise ConfigError(
                 f"{where}.kind: expected one of {list(FAULT_KINDS)}, got {self.kind!r}"
             )
-        if self.onset < 0:
+        if not (math.isfinite(self.onset) and self.onset >= 0):
             raise ConfigError(f"{where}.onset: expected a time >= 0 s, got {self.onset!r}")
-        if self.ramp_time <= 0:
+        _finite(self.size, f"{where}.size", "a finite size")
+        if not (math.isfinite(self.ramp_time) and self.ramp_time > 0):
             raise ConfigError(
                 f"{where}.ramp_time: expected a positive time, got {self.ramp_time!r}"
             )
-        if not self.frequency_hz > 0:
+        if not (math.isfinite(self.frequency_hz) and self.frequency_hz > 0):
             raise ConfigError(
                 f"{where}.frequency_hz: expected a positive frequency, got {self.frequency_hz!r}"
             )
@@ -98,7 +124,7 @@ class FaultSpec:
                 f"{where}.size: expected the lost fraction of effectiveness 1 - g in (0, 1]"
                 f" for loss_of_effectiveness, got {self.size!r}"
             )
-        if self.end is not None and self.end <= self.onset:
+        if self.end is not None and not (math.isfinite(self.end) and self.end > self.onset):
             raise ConfigError(
                 f"{where}.end: expected a time after the onset {self.onset} s, got {self.end!r}"
             )
@@ -162,17 +188,17 @@ class AdmissibleSet:
 
     def __post_init__(self) -> None:
         low, high = self.command_band_hz
-        if not self.command_amplitude > 0:
+        if not (math.isfinite(self.command_amplitude) and self.command_amplitude > 0):
             raise ConfigError(
                 f"admissible.command_amplitude: expected a positive number,"
                 f" got {self.command_amplitude!r}"
             )
-        if not 0 < low <= high:
+        if not (0 < low <= high and math.isfinite(high)):
             raise ConfigError(
                 f"admissible.command_band_hz: expected [low, high] with 0 < low <= high,"
                 f" got {list(self.command_band_hz)}"
             )
-        if not self.disturbance_bandwidth_hz > 0:
+        if not (math.isfinite(self.disturbance_bandwidth_hz) and self.disturbance_bandwidth_hz > 0):
             raise ConfigError(
                 f"admissible.disturbance_bandwidth_hz: expected a positive frequency,"
                 f" got {self.disturbance_bandwidth_hz!r}"
@@ -192,8 +218,12 @@ class Scenario:
     description: str = ""
 
     def __post_init__(self) -> None:
-        if not self.duration > 0:
-            raise ConfigError(f"duration: expected a positive time in s, got {self.duration!r}")
+        if not 0 < self.duration <= MAX_DURATION:
+            raise ConfigError(
+                f"duration: expected a time in (0, {MAX_DURATION:g}] s, got {self.duration!r}"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"seed: expected an integer >= 0, got {self.seed!r}")
         for fault in self.faults:
             if fault.onset >= self.duration:
                 raise ConfigError(
@@ -349,7 +379,24 @@ def generate(
     unknown = sorted({f.agent for f in scenario.faults} - set(ids))
     if unknown:
         raise ConfigError(f"faults: agents {unknown} are not in the system {list(ids)}")
+    unknown = sorted(set(scenario.commands) - set(ids))
+    if unknown:
+        raise ConfigError(f"commands: agents {unknown} are not in the system {list(ids)}")
+    negative = [s for s in seeds if s < 0]
+    if negative:
+        raise ConfigError(f"seeds: expected integers >= 0, got {negative[:5]}")
     cycles = round(scenario.duration / dt)
+    if cycles < 1:
+        raise ConfigError(
+            f"duration: expected at least one frame period ({dt:g} s), got {scenario.duration!r}"
+        )
+    samples = cycles * len(seeds) * len(ids)
+    if samples > MAX_SAMPLES:
+        raise ConfigError(
+            f"duration x runs: expected at most {MAX_SAMPLES:,} samples (cycles x runs x agents),"
+            f" got {cycles:,} cycles ({scenario.duration:g} s at {dt:g} s) x {len(seeds):,}"
+            f" runs x {len(ids)} agents = {samples:,}"
+        )
     t: FloatArray = np.arange(cycles, dtype=np.float64) * dt
     shape = (cycles, len(seeds), len(ids))
     u, d, f = np.zeros(shape), np.zeros(shape), np.zeros(shape)

@@ -5,6 +5,8 @@ This module is the edge where files become values; the numeric core never import
 
 from __future__ import annotations
 
+import math
+import reprlib
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -20,19 +22,105 @@ from gateway.model.topology import Topology
 from gateway.sim.scenario import AdmissibleSet, FaultSpec, Scenario, Sinusoid
 
 DEFAULT_PRESET = "paper.yaml"
+MAX_AGENT_ID = 255
+"""Agent ids are 1..255 (the DBC names frames by agent; nothing needs more)."""
+
+
+MAX_YAML_VALUES = 100_000
+"""Values a YAML file may hold once its aliases are expanded. The project's files hold a few
+hundred; a file of nested aliases (an "alias bomb") expands to billions and is refused before
+anything is built from it."""
+
+
+def read_text(path: Path | str, what: str = "file") -> str:
+    """The UTF-8 text of ``path``; I/O problems and other encodings become :class:`ConfigError`
+    naming the file."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the {what} ({exc.strerror})") from exc
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            f"{p}: expected UTF-8 text, got byte 0x{raw[exc.start]:02x} on line {line}"
+            f" (offset {exc.start}): not a {what}?"
+        ) from exc
 
 
 def read_yaml(path: Path | str) -> Any:
-    """Parse a YAML file, turning I/O and syntax problems into :class:`ConfigError`."""
+    """Parse a YAML file (``yaml.safe_load``'s types), turning I/O, encoding and syntax problems
+    into a one-line :class:`ConfigError`.
+
+    Aliases are allowed, but the document is refused when it would expand to more than
+    :data:`MAX_YAML_VALUES` values (counted on the composed node graph, without expanding it).
+    """
     p = Path(path)
+    text = read_text(p, "YAML file")
+    loader = yaml.SafeLoader(text)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from exc
-    try:
-        return yaml.safe_load(text)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        size = _expanded_size(node)
+        if size > MAX_YAML_VALUES:
+            raise ConfigError(
+                f"{p}: expected at most {MAX_YAML_VALUES:,} values with its aliases expanded,"
+                f" got {'a recursive alias' if size == math.inf else f'{size:,.0f}'}"
+            )
+        return loader.construct_document(node)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = " ".join(str(exc.problem or exc.context or "").split())
+        raise ConfigError(f"{p}: not valid YAML{at}: {problem}") from exc
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
+        raise ConfigError(f"{p}: not valid YAML: {' '.join(str(exc).split())}") from exc
+    except RecursionError as exc:
+        raise ConfigError(f"{p}: not valid YAML: nested too deeply") from exc
+    finally:
+        loader.dispose()
+
+
+def _expanded_size(root: yaml.Node) -> float:
+    """Values under ``root`` with every alias expanded (``inf`` for a recursive alias), in
+    O(nodes): an aliased node is one object in the graph, sized once."""
+    sizes: dict[int, float] = {}
+    busy: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, children_done = stack.pop()
+        key = id(node)
+        if key in sizes:
+            continue
+        children: list[yaml.Node] = []
+        if isinstance(node, yaml.SequenceNode):
+            children = list(node.value)
+        elif isinstance(node, yaml.MappingNode):
+            children = [n for pair in node.value for n in pair]
+        if children_done:
+            busy.discard(key)
+            sizes[key] = 1 + sum(sizes[id(c)] for c in children)
+            continue
+        if key in busy:  # reached again while its own children are pending: a cycle
+            return math.inf
+        busy.add(key)
+        stack.append((node, True))
+        stack.extend((c, False) for c in children if id(c) not in sizes)
+    return sizes[id(root)]
+
+
+_SHOWN = reprlib.Repr()
+_SHOWN.maxstring = _SHOWN.maxother = 60
+_SHOWN.maxlist = _SHOWN.maxtuple = _SHOWN.maxdict = _SHOWN.maxset = 6
+_SHOWN.maxlevel = 3
+
+
+def shown(value: Any) -> str:
+    """``repr(value)``, shortened: what an error message shows of a value read from a file."""
+    return _SHOWN.repr(value)
 
 
 def preset_path(name: str = DEFAULT_PRESET) -> Path:
@@ -40,11 +128,17 @@ def preset_path(name: str = DEFAULT_PRESET) -> Path:
     return Path(str(resources.files("gateway") / "presets" / name))
 
 
+SYSTEM_KEYS = {"frame_period", "agents", "topology", "paper"}
+PAPER_KEYS = {"alpha", "phi", "lambdas"}
+
+
 def load_system(path: Path | str | None = None) -> SystemConfig:
     """Load a system configuration; ``None`` loads the paper preset shipped in the package.
 
     A file may start from another with ``base: <file>`` (a path relative to it, or the name of
     a preset shipped in the package) and override top-level fields, e.g. ``frame_period``.
+    Every file's top-level fields are checked: an unknown one (a typo) is refused, naming the
+    file it is in.
     """
     source = Path(path) if path is not None else preset_path()
     data = _with_base(source, read_yaml(source), depth=0)
@@ -54,18 +148,32 @@ def load_system(path: Path | str | None = None) -> SystemConfig:
         raise ConfigError(f"{source}: {exc}") from exc
 
 
-def _with_base(source: Path, data: Any, depth: int) -> Any:
-    if not isinstance(data, Mapping) or "base" not in data:
-        return data
+def _with_base(source: Path, data: Any, depth: int) -> dict[str, Any]:
+    if not isinstance(data, Mapping):
+        raise ConfigError(
+            f"{source}: expected a mapping of configuration fields at the top level,"
+            f" got {type(data).__name__}"
+        )
+    try:
+        check_keys(data, SYSTEM_KEYS | {"base"}, "config")
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from exc
+    if "base" not in data:
+        return dict(data)
     if depth > 4:
         raise ConfigError(f"{source}: base: expected at most 5 levels of base files")
-    name = str(data["base"])
-    base_path = (source.parent / name) if (source.parent / name).exists() else preset_path(name)
-    if not base_path.exists():
+    name = data["base"]
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(
+            f"{source}: base: expected the name of a preset or a file next to it, got {shown(name)}"
+        )
+    near = source.parent / name
+    base_path = near if near.is_file() else preset_path(name)
+    if not base_path.is_file():
         raise ConfigError(
             f"{source}: base: expected a file next to it or a preset in the package, got {name!r}"
         )
-    merged = dict(_with_base(base_path, read_yaml(base_path), depth + 1))
+    merged = _with_base(base_path, read_yaml(base_path), depth + 1)
     merged.update({k: v for k, v in data.items() if k != "base"})
     return merged
 
@@ -77,15 +185,22 @@ def require(mapping: Mapping[str, Any], key: str, where: str) -> Any:
 
 
 def as_number(value: Any, where: str) -> float:
+    """A finite number (an int or a float; NaN and infinities are refused)."""
     # PyYAML reads 1e10 (no dot, no exponent sign) as a string: accept numeric strings.
     if isinstance(value, str):
         try:
-            return float(value)
+            value = float(value)
         except ValueError:
             pass
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{where}: expected a number, got {value!r}")
-    return float(value)
+        raise ConfigError(f"{where}: expected a number, got {shown(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond the floats
+        number = math.inf
+    if not math.isfinite(number):
+        raise ConfigError(f"{where}: expected a finite number, got {shown(value)}")
+    return number
 
 
 AGENT_KEYS = {
@@ -109,29 +224,34 @@ def system_from_mapping(data: Any) -> SystemConfig:
     """Validate a parsed configuration mapping into a :class:`SystemConfig`."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"expected a mapping at the top level, got {type(data).__name__}")
+    check_keys(data, SYSTEM_KEYS, "config")
     dt = as_number(require(data, "frame_period", "config"), "frame_period")
     raw_agents = require(data, "agents", "config")
     if not isinstance(raw_agents, list) or not raw_agents:
-        raise ConfigError(f"agents: expected a non-empty list of agents, got {raw_agents!r}")
+        raise ConfigError(f"agents: expected a non-empty list of agents, got {shown(raw_agents)}")
     models: dict[int, AgentModel] = {}
     bandwidth: dict[int, float] = {}
     for index, entry in enumerate(raw_agents):
         where = f"agents[{index}]"
         if not isinstance(entry, Mapping):
-            raise ConfigError(f"{where}: expected a mapping, got {entry!r}")
+            raise ConfigError(f"{where}: expected a mapping, got {shown(entry)}")
         agent_id = require(entry, "id", where)
-        if isinstance(agent_id, bool) or not isinstance(agent_id, int) or agent_id < 1:
-            raise ConfigError(f"{where}.id: expected a positive integer, got {agent_id!r}")
+        if (
+            isinstance(agent_id, bool)
+            or not isinstance(agent_id, int)
+            or not 1 <= agent_id <= MAX_AGENT_ID
+        ):
+            raise ConfigError(
+                f"{where}.id: expected an integer 1..{MAX_AGENT_ID}, got {shown(agent_id)}"
+            )
         where = f"agents.{agent_id}"
         if agent_id in models:
             raise ConfigError(f"{where}: duplicate agent id")
-        unknown = sorted(set(entry) - AGENT_KEYS)
-        if unknown:
-            raise ConfigError(f"{where}: unknown fields {unknown}; known: {sorted(AGENT_KEYS)}")
+        check_keys(entry, AGENT_KEYS, where)
         kind = require(entry, "kind", where)
-        if kind not in ACTUATOR_KINDS:
+        if not isinstance(kind, str) or kind not in ACTUATOR_KINDS:
             raise ConfigError(
-                f"{where}.kind: expected one of {', '.join(ACTUATOR_KINDS)}, got {kind!r}"
+                f"{where}.kind: expected one of {', '.join(ACTUATOR_KINDS)}, got {shown(kind)}"
             )
         resolution = as_number(
             require(entry, "position_resolution", where), f"{where}.position_resolution"
@@ -147,7 +267,7 @@ def system_from_mapping(data: Any) -> SystemConfig:
             elif not isinstance(params, Mapping):
                 raise ConfigError(
                     f"{where}.parameters: expected a mapping of parameter names to numbers"
-                    f" or 'paper', got {params!r}"
+                    f" or 'paper', got {shown(params)}"
                 )
             if "parameter_scale" in entry:
                 params = scaled_parameters(params, entry["parameter_scale"], where=where)
@@ -188,27 +308,36 @@ def _topology(raw: Any, ids: tuple[int, ...]) -> Topology:
         return Topology.complete(ids)
     if not isinstance(raw, Mapping):
         raise ConfigError(
-            f"topology: expected a mapping agent id -> list of agent ids, got {raw!r}"
+            f"topology: expected a mapping agent id -> list of agent ids, got {shown(raw)}"
         )
     neighbours: dict[int, tuple[int, ...]] = {}
     for key, value in raw.items():
-        try:
-            agent = int(key)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"topology: expected agent ids as keys, got {key!r}") from exc
+        agent = _agent_key(key, "topology")
         if not isinstance(value, list):
-            raise ConfigError(f"topology.{agent}: expected a list of agent ids, got {value!r}")
+            raise ConfigError(f"topology.{agent}: expected a list of agent ids, got {shown(value)}")
         neighbours[agent] = tuple(value)
     return Topology(ids, neighbours)
 
 
+def _agent_key(key: Any, where: str) -> int:
+    """A mapping key that names an agent: an integer (``1:``) or its digits (``"1":``)."""
+    if isinstance(key, str) and key.strip().isdigit():
+        key = int(key)
+    if isinstance(key, bool) or not isinstance(key, int) or not 1 <= key <= MAX_AGENT_ID:
+        raise ConfigError(
+            f"{where}: expected agent ids 1..{MAX_AGENT_ID} as keys, got {shown(key)}"
+        )
+    return key
+
+
 def _paper(raw: Any) -> PaperParameters:
     if not isinstance(raw, Mapping):
-        raise ConfigError(f"paper: expected a mapping, got {raw!r}")
+        raise ConfigError(f"paper: expected a mapping, got {shown(raw)}")
+    check_keys(raw, PAPER_KEYS, "paper")
     defaults = PaperParameters()
     lambdas = raw.get("lambdas", list(defaults.lambdas))
     if not isinstance(lambdas, list) or len(lambdas) != 3:
-        raise ConfigError(f"paper.lambdas: expected a list of three numbers, got {lambdas!r}")
+        raise ConfigError(f"paper.lambdas: expected a list of three numbers, got {shown(lambdas)}")
     return PaperParameters(
         alpha=as_number(raw.get("alpha", defaults.alpha), "paper.alpha"),
         phi=as_number(raw.get("phi", defaults.phi), "paper.phi"),
@@ -224,6 +353,8 @@ def _paper(raw: Any) -> PaperParameters:
 
 SCENARIO_KEYS = {"name", "description", "duration", "seed", "commands", "faults", "admissible"}
 FAULT_KEYS = {"agent", "kind", "onset", "size", "ramp_time", "end", "frequency_hz"}
+SINUSOID_KEYS = {"amplitude", "frequency_hz", "phase"}
+ADMISSIBLE_KEYS = {"command_amplitude", "command_band_hz", "disturbance_bandwidth_hz"}
 
 
 def load_scenario(path: Path | str | None = None) -> Scenario:
@@ -241,21 +372,20 @@ DEFAULT_SCENARIO = "scenario_paper.yaml"
 def scenario_from_mapping(data: Any) -> Scenario:
     if not isinstance(data, Mapping):
         raise ConfigError(f"expected a mapping at the top level, got {type(data).__name__}")
-    unknown = sorted(set(data) - SCENARIO_KEYS)
-    if unknown:
-        raise ConfigError(f"unknown fields {unknown}; known: {sorted(SCENARIO_KEYS)}")
+    check_keys(data, SCENARIO_KEYS, "scenario")
     duration = as_number(require(data, "duration", "scenario"), "duration")
     faults: list[FaultSpec] = []
-    for index, entry in enumerate(data.get("faults") or []):
+    raw_faults = data.get("faults") or []
+    if not isinstance(raw_faults, list):
+        raise ConfigError(f"faults: expected a list of faults, got {shown(raw_faults)}")
+    for index, entry in enumerate(raw_faults):
         where = f"faults[{index}]"
         if not isinstance(entry, Mapping):
-            raise ConfigError(f"{where}: expected a mapping, got {entry!r}")
-        bad = sorted(set(entry) - FAULT_KEYS)
-        if bad:
-            raise ConfigError(f"{where}: unknown fields {bad}; known: {sorted(FAULT_KEYS)}")
+            raise ConfigError(f"{where}: expected a mapping, got {shown(entry)}")
+        check_keys(entry, FAULT_KEYS, where)
         agent = require(entry, "agent", where)
         if isinstance(agent, bool) or not isinstance(agent, int):
-            raise ConfigError(f"{where}.agent: expected an agent id, got {agent!r}")
+            raise ConfigError(f"{where}.agent: expected an agent id, got {shown(agent)}")
         end = entry.get("end")
         faults.append(
             FaultSpec(
@@ -272,16 +402,18 @@ def scenario_from_mapping(data: Any) -> Scenario:
     raw_commands = data.get("commands") or {}
     if not isinstance(raw_commands, Mapping):
         raise ConfigError(
-            f"commands: expected a mapping agent id -> sinusoids, got {raw_commands!r}"
+            f"commands: expected a mapping agent id -> sinusoids, got {shown(raw_commands)}"
         )
     for key, parts in raw_commands.items():
-        where = f"commands.{key}"
+        agent = _agent_key(key, "commands")
+        where = f"commands.{agent}"
         if not isinstance(parts, list):
-            raise ConfigError(f"{where}: expected a list of sinusoids, got {parts!r}")
+            raise ConfigError(f"{where}: expected a list of sinusoids, got {shown(parts)}")
         sines = []
         for n, part in enumerate(parts):
             if not isinstance(part, Mapping):
-                raise ConfigError(f"{where}[{n}]: expected a mapping, got {part!r}")
+                raise ConfigError(f"{where}[{n}]: expected a mapping, got {shown(part)}")
+            check_keys(part, SINUSOID_KEYS, f"{where}[{n}]")
             sines.append(
                 Sinusoid(
                     amplitude=as_number(
@@ -294,14 +426,15 @@ def scenario_from_mapping(data: Any) -> Scenario:
                     phase=as_number(part.get("phase", 0.0), f"{where}[{n}].phase"),
                 )
             )
-        commands[int(key)] = tuple(sines)
+        commands[agent] = tuple(sines)
     raw_adm = data.get("admissible") or {}
     if not isinstance(raw_adm, Mapping):
-        raise ConfigError(f"admissible: expected a mapping, got {raw_adm!r}")
+        raise ConfigError(f"admissible: expected a mapping, got {shown(raw_adm)}")
+    check_keys(raw_adm, ADMISSIBLE_KEYS, "admissible")
     defaults = AdmissibleSet()
     band = raw_adm.get("command_band_hz", list(defaults.command_band_hz))
     if not isinstance(band, list) or len(band) != 2:
-        raise ConfigError(f"admissible.command_band_hz: expected [low, high], got {band!r}")
+        raise ConfigError(f"admissible.command_band_hz: expected [low, high], got {shown(band)}")
     admissible = AdmissibleSet(
         command_amplitude=as_number(
             raw_adm.get("command_amplitude", defaults.command_amplitude),
@@ -317,8 +450,8 @@ def scenario_from_mapping(data: Any) -> Scenario:
         ),
     )
     seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ConfigError(f"seed: expected an integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed: expected an integer >= 0, got {shown(seed)}")
     return Scenario(
         name=str(data.get("name", "scenario")),
         duration=duration,
@@ -332,17 +465,18 @@ def scenario_from_mapping(data: Any) -> Scenario:
 
 def as_int(value: Any, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        raise ConfigError(f"{where}: expected an integer, got {shown(value)}")
     return value
 
 
 def as_mapping(value: Any, where: str) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
-        raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+        raise ConfigError(f"{where}: expected a mapping, got {shown(value)}")
     return value
 
 
-def check_keys(data: Mapping[str, Any], known: set[str], where: str) -> None:
-    unknown = sorted(set(data) - known)
+def check_keys(data: Mapping[Any, Any], known: set[str], where: str) -> None:
+    """Refuse the fields of ``data`` that are not ``known`` (typos are never ignored)."""
+    unknown = sorted(shown(k) if not isinstance(k, str) else k for k in data if k not in known)
     if unknown:
         raise ConfigError(f"{where}: unknown fields {unknown}; known: {sorted(known)}")
