@@ -23,5 +23,10 @@ class SynthesisError(GatewayError, RuntimeError):
     """A filter design is infeasible, or its independent verification failed."""
 
 
+class OutputError(GatewayError, OSError):
+    """A file or directory a command writes cannot be written: permission refused, a full
+    disk, a directory where a file is expected. The message names the path."""
+
+
 class FrameError(GatewayError, ValueError):
     """A CAN frame is malformed (length, CRC, counter, range)."""

@@ -20,6 +20,7 @@ from gateway.campaign.metrics import (
 )
 from gateway.campaign.run import CampaignRun
 from gateway.campaign.spec import Campaign
+from gateway.store.artifacts import write_file, write_json
 
 METHOD_TITLES = {
     "discrete": "deployed discrete filter",
@@ -484,16 +485,14 @@ def write_report(
     elapsed: float | None = None,
 ) -> tuple[Path, dict[str, Any]]:
     """``summary.json``, the PNG figures and ``report.md`` in ``out``."""
-    import json  # noqa: PLC0415
-
     summary = summarise(campaign, agent_ids, run)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    write_json(out / "summary.json", summary)
     pngs = figures(campaign, summary, agent_ids, out, delays_by_kind(run))
     path = out / "report.md"
-    path.write_text(
+    write_file(
+        path,
         markdown(
             campaign, summary, agent_ids, run.notes, pngs, elapsed, (run.executed, run.reused)
         ),
-        encoding="utf-8",
     )
     return path, summary

@@ -1,15 +1,16 @@
 """Design and threshold artifacts on disk (JSON): written by ``design``/``calibrate``, read by
 ``simulate`` and the gateway, which refuse an artifact made for another configuration.
 
-Every JSON file of the project (these artifacts, the campaign's unit results) is written by
-:func:`write_json`, atomically; :func:`make_design` is the one design-verify-save of the
-deployed filters.
+Every JSON file of the project (these artifacts, the campaign's unit results and summary) is
+written by :func:`write_json`, atomically, through a temporary file in the target's own
+directory; :func:`make_design` is the one design-verify-save of the deployed filters.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import uuid
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
@@ -18,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from gateway.errors import ConfigError, SynthesisError
+from gateway.errors import ConfigError, OutputError, SynthesisError
 from gateway.fdi.decision import Persistence
 from gateway.fdi.telemetry import FaultEpisode, SyncSummary, TimingSummary
 from gateway.fdi.thresholds import GatewayThresholds, Thresholds, design_fingerprint
 from gateway.model.system import SystemConfig
+from gateway.store.config import read_text, shown
 from gateway.synthesis.design import FilterBlock, FilterDesign, Norms, Verification, frozen
 
 DESIGN_FORMAT = "hil-fdi-design/2"
@@ -124,8 +126,12 @@ def design_from_dict(data: dict[str, Any]) -> FilterDesign:
             parameters={k: _unfloat(x) for k, x in data.get("parameters", {}).items()},
             notes=tuple(data.get("notes", ())),
         )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"design artifact: malformed gateway entry ({exc!r})") from exc
+    except ConfigError:
+        raise
+    except KeyError as exc:
+        raise ConfigError(f"design artifact: malformed gateway entry: missing field {exc}") from exc
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"design artifact: malformed gateway entry ({exc})") from exc
     if "fingerprint" in data and data["fingerprint"] != design_fingerprint(design):
         raise ConfigError(
             f"design artifact: agent {design.agent_id}: the matrices do not match their"
@@ -135,7 +141,7 @@ def design_from_dict(data: dict[str, Any]) -> FilterDesign:
 
 
 def save_designs(path: Path, designs: dict[int, FilterDesign], system: SystemConfig) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    output_file(path, "design artifact")
     payload = {
         "format": DESIGN_FORMAT,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -147,34 +153,94 @@ def save_designs(path: Path, designs: dict[int, FilterDesign], system: SystemCon
     write_json(path, payload)
 
 
+def output_file(path: Path, what: str = "file") -> Path:
+    """Make ready to write the file ``path``: its directory is made, and a directory at
+    ``path`` itself is refused (before any work is done for it).
+
+    Raises
+    ------
+    OutputError
+        Naming the path: it is a directory, or its directory cannot be made.
+    """
+    if path.is_dir():
+        raise OutputError(f"{path}: expected a file name for the {what}, got a directory")
+    parent = path.parent
+    if parent.exists() and not parent.is_dir():
+        raise OutputError(f"{parent}: expected a directory for the {what} {path.name}, got a file")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(
+            f"{parent}: cannot make the directory of the {what} {path.name} ({exc.strerror})"
+        ) from exc
+    return path
+
+
+def output_dir(path: Path, what: str = "output directory") -> Path:
+    """Make the directory ``path`` (and its parents) if needed.
+
+    Raises
+    ------
+    OutputError
+        Naming the path: a file is in the way, or it cannot be made (permission, full disk).
+    """
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{path}: expected a directory for the {what}, got a file")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot make the {what} ({exc.strerror})") from exc
+    return path
+
+
 def write_json(path: Path, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` to ``path`` as JSON, atomically.
+    """Write ``payload`` to ``path`` as JSON, atomically (:func:`write_file`)."""
+    write_file(path, json.dumps(payload, indent=1))
+
+
+def write_file(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` (UTF-8), atomically.
 
     A reader (the gateway loading a design, a resumed campaign looking for a finished unit)
     sees the previous file or the whole new one, never half of one: the text goes to a
     temporary file of a unique name in ``path``'s own directory (the same file system, so the
-    final ``replace`` is a rename), which is removed again when the write fails.
+    final ``os.replace`` is a rename), is flushed to the disk, and is removed again when the
+    write fails.
+
+    Raises
+    ------
+    OutputError
+        If ``path`` is a directory, or the file cannot be written (permission, full disk):
+        ``path`` is left as it was.
     """
+    if path.is_dir():
+        raise OutputError(f"{path}: expected a file name to write, got a directory")
     tmp = path.with_name(f"{path.name}.{uuid.uuid4().hex[:12]}.tmp")
     try:
         with tmp.open("x", encoding="utf-8") as f:
-            f.write(json.dumps(payload, indent=1))
-        tmp.replace(path)
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from exc
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
 
 
 def _read_json(path: Path, fmt: str, what: str) -> dict[str, Any]:
+    text = read_text(path, what)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the {what} ({exc.strerror})") from exc
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"{path}: not a {what} file (invalid JSON: {exc})") from exc
+    except RecursionError as exc:
+        raise ConfigError(f"{path}: not a {what} file (JSON nested too deeply)") from exc
     if not isinstance(data, dict) or data.get("format") != fmt:
         got = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise ConfigError(f"{path}: expected a {what} of format '{fmt}', got {got!r}")
+        raise ConfigError(f"{path}: expected a {what} of format '{fmt}', got {shown(got)}")
     return data
 
 
@@ -194,8 +260,15 @@ def load_designs(
             f" the configuration has {system.frame_period} s"
         )
     designs: dict[int, FilterDesign] = {}
-    for entry in data.get("gateways", []):
+    entries = data.get("gateways", [])
+    if not isinstance(entries, list):
+        raise ConfigError(f"{path}: gateways: expected a list of designs, got {shown(entries)}")
+    for entry in entries:
         try:
+            if not isinstance(entry, dict):
+                raise ConfigError(
+                    f"design artifact: expected a gateway's design, got {shown(entry)}"
+                )
             d = design_from_dict(entry)
         except ConfigError as exc:
             raise ConfigError(f"{path}: {exc}") from exc
@@ -217,7 +290,7 @@ def load_designs(
 
 
 def save_thresholds(path: Path, thresholds: Thresholds) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    output_file(path, "thresholds file")
     payload = {
         "format": THRESHOLDS_FORMAT,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -274,8 +347,12 @@ def load_thresholds(
             duration=float(data["duration"]),
             model_hash=str(data["model_hash"]),
         )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"{path}: malformed thresholds file ({exc!r})") from exc
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+    except KeyError as exc:
+        raise ConfigError(f"{path}: malformed thresholds file: missing field {exc}") from exc
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: malformed thresholds file ({exc})") from exc
     for i, design in designs.items():
         g = result.gateways.get(i)
         if g is None:
@@ -323,7 +400,7 @@ def save_timing(path: Path, timing: TimingSummary | SyncSummary, source: str) ->
 
     ``source`` says who measured them (``gateway 1``, ``demo bus watcher``).
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
+    output_file(path, "timing file")
     write_json(path, {"format": TIMING_FORMAT, "measured_by": source, **timing.to_dict()})
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from gateway.fdi.thresholds import Thresholds
 from gateway.sim.scenario import Scenario
 from gateway.sim.simulate import SimulationResult
+from gateway.store.artifacts import output_dir
 
 
 def residual_figures(
@@ -23,7 +24,7 @@ def residual_figures(
     run: int = 0,
 ) -> list[Path]:
     """One PNG per gateway: each monitored agent's residual, its band and the fault onsets."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir, "figures directory")
     t = result.signals.t
     onsets = scenario.fault_onsets()
     paths: list[Path] = []

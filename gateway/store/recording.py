@@ -17,6 +17,7 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from gateway.model.agents import FloatArray
+from gateway.store.artifacts import output_dir
 
 if TYPE_CHECKING:
     from gateway.bus.health import FrameCounters
@@ -43,7 +44,7 @@ def blueprint(agent_ids: Sequence[int], *, timing: bool = False) -> rrb.Blueprin
 
 def open_recording(path: Path, recording_id: str, agent_ids: Sequence[int]) -> rr.RecordingStream:
     """A recording stream that writes to ``path`` (and carries the layout)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    output_dir(path.parent, "recording directory")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
     rec.save(path, default_blueprint=blueprint(agent_ids))
     return rec
@@ -151,7 +152,7 @@ class GatewayRecorder:
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
         sinks: list[rr.FileSink | rr.GrpcSink] = []
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            output_dir(path.parent, "recording directory")
             sinks.append(rr.FileSink(str(path)))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
