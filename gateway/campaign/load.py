@@ -21,6 +21,7 @@ from gateway.store.config import (
     check_keys,
     preset_path,
     read_yaml,
+    shown,
 )
 
 CAMPAIGN_KEYS = {
@@ -52,12 +53,11 @@ def _seed_set(raw: Any, where: str, default_duration: float) -> SeedSet:
         if key not in data:
             raise ConfigError(f"{where}: missing required field '{key}'")
     count = as_int(data["count"], f"{where}.count")
-    if count < 1:
-        raise ConfigError(f"{where}.count: expected at least 1 seed, got {count}")
     duration = as_number(data.get("duration", default_duration), f"{where}.duration")
-    if not duration > 0:
-        raise ConfigError(f"{where}.duration: expected a positive time in s, got {duration!r}")
-    return SeedSet(as_int(data["first"], f"{where}.first"), count, duration)
+    try:
+        return SeedSet(as_int(data["first"], f"{where}.first"), count, duration)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}.{exc}") from exc
 
 
 def _family(raw: Any, where: str) -> FaultFamily:
@@ -65,19 +65,24 @@ def _family(raw: Any, where: str) -> FaultFamily:
     check_keys(data, FAMILY_KEYS, where)
     kind = data.get("kind")
     if kind not in FAULT_KINDS:
-        raise ConfigError(f"{where}.kind: expected one of {list(FAULT_KINDS)}, got {kind!r}")
+        raise ConfigError(f"{where}.kind: expected one of {list(FAULT_KINDS)}, got {shown(kind)}")
     sizes_raw = data.get("sizes")
     if not isinstance(sizes_raw, list) or not sizes_raw:
-        raise ConfigError(f"{where}.sizes: expected a non-empty list of sizes, got {sizes_raw!r}")
+        raise ConfigError(
+            f"{where}.sizes: expected a non-empty list of sizes, got {shown(sizes_raw)}"
+        )
     sizes = tuple(as_number(s, f"{where}.sizes[{n}]") for n, s in enumerate(sizes_raw))
     if len(set(sizes)) != len(sizes):
         raise ConfigError(f"{where}.sizes: expected distinct sizes, got {list(sizes)}")
-    return FaultFamily(
-        kind=kind,
-        sizes=sizes,
-        ramp_time=as_number(data.get("ramp_time", 1.0), f"{where}.ramp_time"),
-        frequency_hz=as_number(data.get("frequency_hz", 1.0), f"{where}.frequency_hz"),
-    )
+    try:
+        return FaultFamily(
+            kind=kind,
+            sizes=sizes,
+            ramp_time=as_number(data.get("ramp_time", 1.0), f"{where}.ramp_time"),
+            frequency_hz=as_number(data.get("frequency_hz", 1.0), f"{where}.frequency_hz"),
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"{where}.{exc}") from exc
 
 
 def load_campaign(path: Path | str) -> Campaign:
@@ -122,25 +127,27 @@ def campaign_from_mapping(data: Any) -> Campaign:
             raise ConfigError(f"seeds: missing required field '{key}'")
     faults_raw = top["faults"]
     if not isinstance(faults_raw, list):
-        raise ConfigError(f"faults: expected a list of fault families, got {faults_raw!r}")
+        raise ConfigError(f"faults: expected a list of fault families, got {shown(faults_raw)}")
     methods_raw = top.get("methods", list(METHODS))
     if not isinstance(methods_raw, list) or not methods_raw:
-        raise ConfigError(f"methods: expected a list out of {list(METHODS)}, got {methods_raw!r}")
+        raise ConfigError(
+            f"methods: expected a list out of {list(METHODS)}, got {shown(methods_raw)}"
+        )
     for m in methods_raw:
-        if m not in METHODS:
-            raise ConfigError(f"methods: expected names out of {list(METHODS)}, got {m!r}")
+        if not isinstance(m, str) or m not in METHODS:
+            raise ConfigError(f"methods: expected names out of {list(METHODS)}, got {shown(m)}")
     agents_raw = top.get("agents")
     agents: tuple[int, ...] | None = None
     if agents_raw is not None:
         if not isinstance(agents_raw, list):
-            raise ConfigError(f"agents: expected a list of agent ids, got {agents_raw!r}")
+            raise ConfigError(f"agents: expected a list of agent ids, got {shown(agents_raw)}")
         agents = tuple(as_int(a, f"agents[{n}]") for n, a in enumerate(agents_raw))
     persistence_raw = str(top.get("persistence", "3/5"))
     try:
         k, n = (int(v) for v in persistence_raw.split("/"))
     except ValueError as exc:
         raise ConfigError(
-            f"persistence: expected K/N such as 3/5, got {persistence_raw!r}"
+            f"persistence: expected K/N such as 3/5, got {shown(persistence_raw)}"
         ) from exc
     paper = as_mapping(top.get("paper", {}), "paper")
     check_keys(paper, {"alpha", "phi"}, "paper")

@@ -34,14 +34,27 @@ from gateway.campaign.baselines import (
 )
 from gateway.campaign.fa_target import alarm_count, allowed_alarms, bands_at, level_for, normalise
 from gateway.campaign.metrics import alarm_onsets, fault_outcomes
-from gateway.campaign.spec import Campaign, Unit, calibration_unit, work_units
+from gateway.campaign.spec import (
+    Campaign,
+    Unit,
+    calibration_unit,
+    check_size,
+    monitored_agents,
+    work_units,
+)
 from gateway.fdi.decision import Persistence
 from gateway.fdi.thresholds import design_fingerprint
 from gateway.model.agents import FloatArray, stable_hash
 from gateway.model.system import PaperParameters, SystemConfig
 from gateway.sim.scenario import generate
 from gateway.sim.simulate import simulate
-from gateway.store.artifacts import load_designs, make_design, save_designs, write_json
+from gateway.store.artifacts import (
+    load_designs,
+    make_design,
+    output_dir,
+    save_designs,
+    write_json,
+)
 from gateway.synthesis.design import FilterDesign
 
 Note = Callable[[str], None]
@@ -306,10 +319,15 @@ def run_campaign(
     note: Note | None = None,
     limit: int | None = None,
 ) -> CampaignRun:
-    """Run (or resume) ``campaign``; ``limit`` stops after that many new units (tests)."""
-    out.mkdir(parents=True, exist_ok=True)
-    unit_dir = out / "units"
-    unit_dir.mkdir(exist_ok=True)
+    """Run (or resume) ``campaign``; ``limit`` stops after that many new units (tests).
+
+    What the campaign asks of ``system`` (its agents, the size of its batches) and its output
+    directory are checked before any design or run.
+    """
+    monitored_agents(campaign, system)
+    check_size(campaign, system)
+    output_dir(out, "campaign's output directory (--out)")
+    unit_dir = output_dir(out / "units", "campaign's unit results")
     say: Note = note or (lambda _: None)
     show = progress or (lambda *_: None)
     discrete, paper, notes = _designs(campaign, system, out, say)

@@ -22,6 +22,7 @@ No I/O here: :func:`gateway.store.config.load_campaign` parses the file and
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -31,11 +32,28 @@ from gateway.fdi.decision import Persistence
 from gateway.model.agents import stable_hash
 from gateway.model.plant import POSITION_BITS
 from gateway.model.system import SystemConfig
-from gateway.sim.scenario import AdmissibleSet, FaultKind, FaultSpec, Scenario
+from gateway.sim.scenario import (
+    FAULT_KINDS,
+    MAX_DURATION,
+    MAX_SAMPLES,
+    AdmissibleSet,
+    FaultKind,
+    FaultSpec,
+    Scenario,
+)
 
 UnitKind = Literal["calibration", "validation", "fault"]
 Disturbance = Literal["clipped", "gaussian"]
 DISTURBANCES: tuple[Disturbance, ...] = ("clipped", "gaussian")
+MAX_SEEDS = 100_000
+"""Most seeds of one seed set (the campaigns use at most 480)."""
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+"""A campaign's name: it names its output directory, ``runs/campaign-<name>``."""
+
+
+def _run_length(value: float, where: str) -> None:
+    if not (math.isfinite(value) and 0 < value <= MAX_DURATION):
+        raise ConfigError(f"{where}: expected a time in (0, {MAX_DURATION:g}] s, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,12 +65,31 @@ class FaultFamily:
     ramp_time: float = 1.0
     frequency_hz: float = 1.0
 
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise ConfigError(f"kind: expected one of {list(FAULT_KINDS)}, got {self.kind!r}")
+        bad = [s for s in self.sizes if not math.isfinite(s)]
+        if not self.sizes or bad:
+            raise ConfigError(
+                f"sizes: expected a non-empty list of finite sizes, got {list(self.sizes)}"
+            )
+        for name, value in (("ramp_time", self.ramp_time), ("frequency_hz", self.frequency_hz)):
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name}: expected a finite number > 0, got {value!r}")
+
 
 @dataclass(frozen=True, slots=True)
 class SeedSet:
     first: int
     count: int
     duration: float
+
+    def __post_init__(self) -> None:
+        if self.first < 0:
+            raise ConfigError(f"first: expected a seed >= 0, got {self.first!r}")
+        if not 1 <= self.count <= MAX_SEEDS:
+            raise ConfigError(f"count: expected 1..{MAX_SEEDS:,} seeds, got {self.count!r}")
+        _run_length(self.duration, "duration")
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -84,6 +121,12 @@ class Campaign:
     description: str = ""
 
     def __post_init__(self) -> None:
+        if NAME.fullmatch(self.name) is None:
+            raise ConfigError(
+                f"name: expected letters, digits, '.', '_' or '-' (it names the output"
+                f" directory), got {self.name!r}"
+            )
+        _run_length(self.duration, "duration")
         if not 0 <= self.warmup < self.onset < self.duration:
             raise ConfigError(
                 f"onset: expected warmup <= onset < duration ({self.warmup} <= . <"
@@ -100,6 +143,12 @@ class Campaign:
             raise ConfigError(
                 f"disturbance: expected one of {list(DISTURBANCES)}, got {self.disturbance!r}"
             )
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise ConfigError(f"margin: expected a finite number >= 0, got {self.margin!r}")
+        if self.fault_duration is not None and not (
+            math.isfinite(self.fault_duration) and self.fault_duration > 0
+        ):
+            raise ConfigError(f"fault_duration: expected a time > 0 s, got {self.fault_duration!r}")
         target = self.false_alarm_target
         if target is not None and not (math.isfinite(target) and target > 0):
             raise ConfigError(f"false_alarm_target: expected alarms per hour > 0, got {target!r}")
@@ -168,6 +217,23 @@ def monitored_agents(campaign: Campaign, system: SystemConfig) -> tuple[int, ...
     if unknown:
         raise ConfigError(f"agents: {unknown} are not agents of the system {system.agent_ids}")
     return campaign.agents
+
+
+def check_size(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> None:
+    """Refuse, before any work, a campaign whose largest batch of runs is more than
+    :func:`gateway.sim.scenario.generate` makes at once (:data:`MAX_SAMPLES`)."""
+    agents = len(system.agent_ids)
+    for where, seeds, duration in (
+        ("seeds.calibration", campaign.calibration.count, campaign.calibration.duration),
+        ("seeds.validation", min(chunk, campaign.validation.count), campaign.validation.duration),
+        ("seeds.faults", campaign.fault_seeds.count, campaign.duration),
+    ):
+        cycles = round(duration / system.frame_period)
+        if cycles * seeds * agents > MAX_SAMPLES:
+            raise ConfigError(
+                f"{where}: expected at most {MAX_SAMPLES:,} samples (cycles x runs x agents) in"
+                f" one batch, got {cycles:,} cycles x {seeds:,} runs x {agents} agents"
+            )
 
 
 def calibration_unit(campaign: Campaign) -> Unit:
