@@ -88,8 +88,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``hil-fdi`` with ``argv`` (default: the process's arguments); the exit code.
 
     0: done; 1: the diagnosis failed (a fault missed, a false alarm, a node process failed);
-    2: bad usage or input (``GatewayError``: configuration, artifact, synthesis); 130:
-    interrupted.
+    2: bad usage or input (``GatewayError``: configuration, artifact, synthesis, an output
+    that cannot be written), said in one line on stderr, never a traceback; 130: interrupted.
+    An ``OSError`` that no layer below turned into a ``GatewayError`` (a disk that fills up
+    while a figure or a recording is written) is said the same way, with its path.
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -97,6 +99,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except GatewayError as exc:
         print(f"hil-fdi {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(f"hil-fdi {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"hil-fdi {args.command}: interrupted", file=sys.stderr)

@@ -45,7 +45,7 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("CAN bus (python-can; omitted: its config file / CAN_* variables)")
     g.add_argument("--interface", default=None, help="python-can interface, e.g. socketcan, pcan")
     g.add_argument("--channel", default=None, help="channel, e.g. vcan0, can0, PCAN_USBBUS1")
-    g.add_argument("--bitrate", type=int, default=None, help="bit rate, e.g. 1000000")
+    g.add_argument("--bitrate", type=int_in(1), default=None, help="bit rate, e.g. 1000000")
 
 
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
@@ -72,7 +72,7 @@ def add_log_arguments(p: argparse.ArgumentParser, default: str | None = None) ->
     )
     g.add_argument(
         "--log-max-bytes",
-        type=int,
+        type=int_in(0),
         default=0,
         help="rotate the log when it reaches this size (default 0: never; not for .mf4)",
     )
@@ -151,7 +151,7 @@ def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -
     g = p.add_argument_group("deadlines, warm-up and fault confirmation" + same)
     g.add_argument(
         "--deadline-cycles",
-        type=int,
+        type=int_in(1),
         default=2,
         help="a position frame must arrive before the SYNC this many cycles later (default 2)",
     )
@@ -164,7 +164,7 @@ def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -
     )
     g.add_argument(
         "--warmup-cycles",
-        type=int,
+        type=int_in(0),
         default=200,
         help="NOT_READY for at least this many cycles after the gateway starts (default 200);"
         " after a gap, and when it joins a running loop, the recovery bound decides",
@@ -182,30 +182,46 @@ def add_monitor_arguments(p: argparse.ArgumentParser, *, replay: bool = False) -
 def ms_type(*, zero: bool) -> Callable[[str], float]:
     """An argparse type: a finite number of ms, > 0 (or >= 0 when ``zero``), else a usage
     error that says so."""
-    bound = ">= 0" if zero else "> 0"
+    return number_in(0.0, above=not zero, unit="ms")
+
+
+def number_in(
+    low: float, high: float = math.inf, *, above: bool = False, unit: str = ""
+) -> Callable[[str], float]:
+    """An argparse type: a finite number ``>= low`` (``> low`` when ``above``) and ``<= high``,
+    else a usage error that says so (NaN and infinities are refused)."""
+    of = f" of {unit}" if unit else ""
+    if math.isinf(high):
+        bound = f"{'>' if above else '>='} {low:g}"
+    else:
+        bound = f"in {'(' if above else '['}{low:g}, {high:g}]"
 
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
             value = math.nan
-        if not (math.isfinite(value) and (value >= 0 if zero else value > 0)):
-            raise argparse.ArgumentTypeError(f"expected a number of ms {bound}, got {text!r}")
+        if not (
+            math.isfinite(value) and (value > low if above else value >= low) and value <= high
+        ):
+            raise argparse.ArgumentTypeError(f"expected a number{of} {bound}, got {text!r}")
         return value
 
     return parse
 
 
-def int_in(low: int, high: int) -> Callable[[str], int]:
-    """An argparse type: an integer ``low..high``, else a usage error that says so."""
+def int_in(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer ``low..high`` (``high`` None: ``>= low``), else a usage
+    error that says so."""
+    expected = f"an integer {low}..{high}" if high is not None else f"an integer >= {low}"
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             value = low - 1
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"expected an integer {low}..{high}, got {text!r}")
+        if not (low <= value and (high is None or value <= high)):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
         return value
 
     return parse
@@ -216,6 +232,15 @@ def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConf
     ms = args.deadline_ms
     seconds = ms / 1e3 if ms is not None else args.deadline_cycles * frame_period
     return MonitorConfig(args.deadline_cycles, args.warmup_cycles, seconds, args.heal_ms / 1e3)
+
+
+def add_idle_timeout_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--idle-timeout",
+        type=number_in(0.0, above=True, unit="s"),
+        default=None,
+        help="exit this many seconds after the last frame (default: run until a signal)",
+    )
 
 
 def add_realtime_argument(p: argparse.ArgumentParser) -> None:

@@ -11,7 +11,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from gateway.bus.load import bus_load
-from gateway.cli._options import add_config_argument
+from gateway.cli._options import add_config_argument, int_in
 from gateway.cli._output import REPORTER, table
 from gateway.runtime.bench import gateway_cost
 from gateway.store.config import load_scenario, load_system
@@ -72,5 +72,5 @@ def add_subparser(subparsers: Subparsers) -> None:
         " bus's physical ceiling at 1 Mbit/s.",
     )
     add_config_argument(p)
-    p.add_argument("--cycles", type=int, default=20000, help="cycles to time (default 20000)")
+    p.add_argument("--cycles", type=int_in(1), default=20000, help="cycles to time (default 20000)")
     p.set_defaults(func=_do_bench)

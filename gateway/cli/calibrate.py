@@ -7,8 +7,10 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gateway.cli._options import add_config_argument
+from gateway.cli._options import add_config_argument, int_in, number_in
 from gateway.cli._output import REPORTER, table
+from gateway.sim.scenario import MAX_DURATION
+from gateway.store.artifacts import output_file
 from gateway.store.config import load_scenario, load_system
 from gateway.workflows import (
     CALIBRATION_SEED_BASE,
@@ -23,6 +25,7 @@ if TYPE_CHECKING:
 
 
 def _do_calibrate(args: argparse.Namespace) -> int:
+    output_file(args.out, "thresholds file")  # before the runs: refused now, not after them
     system = load_system(args.config)
     scenario = load_scenario(args.scenario)
     designs = ensure_design(system, args.design, REPORTER)
@@ -79,23 +82,28 @@ def add_subparser(subparsers: Subparsers) -> None:
         default=DEFAULT_DESIGN,
         help=f"design artifact (default {DEFAULT_DESIGN}; made if missing)",
     )
-    p.add_argument("--runs", type=int, default=20, help="number of runs (default 20)")
-    p.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
+    p.add_argument("--runs", type=int_in(1), default=20, help="number of runs (default 20)")
+    p.add_argument(
+        "--duration",
+        type=number_in(0.0, MAX_DURATION, above=True, unit="s"),
+        default=60.0,
+        help="seconds per run (default 60)",
+    )
     p.add_argument(
         "--seed-base",
-        type=int,
+        type=int_in(0),
         default=CALIBRATION_SEED_BASE,
         help=f"first seed (default {CALIBRATION_SEED_BASE})",
     )
     p.add_argument(
         "--warmup",
-        type=float,
+        type=number_in(0.0, unit="s"),
         default=1.0,
         help="seconds ignored at the start of each run (default 1)",
     )
     p.add_argument(
         "--margin",
-        type=float,
+        type=number_in(0.0),
         default=0.25,
         help="widening of the band, fraction of its half-width (default 0.25)",
     )

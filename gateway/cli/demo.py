@@ -24,6 +24,7 @@ from gateway.cli._options import (
     add_config_argument,
     add_log_arguments,
     int_in,
+    number_in,
     open_bus,
 )
 from gateway.cli._output import REPORTER, ProgressLine, bus_diagnosis, timing_table
@@ -36,7 +37,12 @@ from gateway.runtime.node import GatewayNode, Shutdown, StatusObserver
 from gateway.runtime.rig import build_and_run
 from gateway.runtime.watch import TimingWatcher
 from gateway.sim.scenario import Scenario, Signals
-from gateway.store.artifacts import load_fault_episodes, save_timing, timing_path
+from gateway.store.artifacts import (
+    load_fault_episodes,
+    output_dir,
+    save_timing,
+    timing_path,
+)
 from gateway.store.config import load_scenario, load_system, preset_path
 from gateway.workflows import (
     DEFAULT_DESIGN,
@@ -206,7 +212,7 @@ def _do_demo(args: argparse.Namespace) -> int:
         system, designs, args.thresholds or DEFAULT_THRESHOLDS, load_scenario(), REPORTER
     )
     out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-demo")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir, "output directory (--out-dir)")
     recording_id = f"hil-fdi-{uuid.uuid4()}"
     log = None if args.no_log else open_log(args.log or out_dir / "bus.log", args.log_max_bytes)
     started = time.perf_counter()
@@ -457,7 +463,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     p.add_argument("--no-log", action="store_true", help="do not log the bus")
     p.add_argument(
         "--start-delay",
-        type=float,
+        type=number_in(0.0, unit="s"),
         default=2.0,
         help="multi-process: seconds for the nodes to start before the SYNC",
     )

@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gateway.cli._options import add_config_argument
+from gateway.cli._options import add_config_argument, number_in
 from gateway.cli._output import REPORTER, table
 from gateway.errors import SynthesisError
 from gateway.model.system import PaperParameters, SystemConfig
-from gateway.store.artifacts import save_designs
+from gateway.store.artifacts import output_file, save_designs
 from gateway.store.config import load_system
 from gateway.workflows import ARTIFACTS, run_design
 
@@ -112,6 +112,7 @@ def block_rows(system: SystemConfig, outcomes: Sequence[DesignOutcome]) -> list[
 
 
 def _do_design(args: argparse.Namespace) -> int:
+    out = output_file(args.out or ARTIFACTS / f"design_{args.method}.json", "design artifact")
     system = load_system(args.config)
     params = None
     if args.method == "paper" and (args.alpha is not None or args.phi is not None):
@@ -136,7 +137,6 @@ def _do_design(args: argparse.Namespace) -> int:
     )
     if args.method == "discrete":
         print("discrete: d normalised by its bound, γ2 includes position quantisation noise.")
-    out = args.out or ARTIFACTS / f"design_{args.method}.json"
     designs = {o.agent_id: o.design for o in outcomes if o.design is not None}
     if len(designs) == len(outcomes):
         save_designs(out, designs, system)
@@ -174,6 +174,10 @@ def add_subparser(subparsers: Subparsers) -> None:
         default=None,
         help="artifact path (default: artifacts/design_<method>.json)",
     )
-    p.add_argument("--alpha", type=float, default=None, help="paper: α (default 0.1)")
-    p.add_argument("--phi", type=float, default=None, help="paper: φ (default 5e6)")
+    p.add_argument(
+        "--alpha", type=number_in(0.0, above=True), default=None, help="paper: α (default 0.1)"
+    )
+    p.add_argument(
+        "--phi", type=number_in(0.0, above=True), default=None, help="paper: φ (default 5e6)"
+    )
     p.set_defaults(func=_do_design)

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gateway.cli._options import (
+    add_idle_timeout_argument,
     add_log_arguments,
     add_node_arguments,
     add_realtime_argument,
@@ -84,10 +85,5 @@ def add_subparser(subparsers: Subparsers) -> None:
         help="restarted mid-run: bring the actuator to the first command's cycle by"
         " replaying the scenario's commands (the actuator kept moving meanwhile)",
     )
-    p.add_argument(
-        "--idle-timeout",
-        type=float,
-        default=None,
-        help="exit this many seconds after the last frame (default: run until a signal)",
-    )
+    add_idle_timeout_argument(p)
     p.set_defaults(func=_do_ecu)

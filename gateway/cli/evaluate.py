@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from gateway.campaign.load import load_campaign, resolve_system
 from gateway.campaign.report import main_table, write_report
 from gateway.campaign.run import run_campaign
+from gateway.cli._options import int_in
 from gateway.cli._output import ProgressLine
 from gateway.errors import ConfigError
 from gateway.store.config import load_system
@@ -89,7 +90,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     p.add_argument(
         "--workers",
-        type=int,
+        type=int_in(1),
         default=None,
         help="local worker processes (default: one per core)",
     )

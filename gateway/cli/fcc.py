@@ -17,6 +17,8 @@ from gateway.cli._options import (
     add_realtime_argument,
     close_log,
     cpu_line,
+    int_in,
+    number_in,
     open_log_and_bus,
 )
 from gateway.cli._output import ProgressLine
@@ -77,10 +79,12 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     add_node_arguments(p)
     add_log_arguments(p)
-    p.add_argument("--cycles", type=int, default=None, help="cycles to send (default: scenario)")
+    p.add_argument(
+        "--cycles", type=int_in(1), default=None, help="cycles to send (default: scenario)"
+    )
     p.add_argument(
         "--start-delay",
-        type=float,
+        type=number_in(0.0, unit="s"),
         default=0.0,
         help="seconds to wait before the first SYNC (default 0)",
     )

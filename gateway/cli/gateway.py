@@ -16,6 +16,7 @@ from gateway.bus.codec import FrameCodec
 from gateway.cli._options import (
     add_bus_arguments,
     add_config_argument,
+    add_idle_timeout_argument,
     add_log_arguments,
     add_monitor_arguments,
     add_realtime_argument,
@@ -29,7 +30,13 @@ from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import GatewayGroup, GatewayNode
 from gateway.runtime.rig import make_gateway_node
-from gateway.store.artifacts import load_designs, load_thresholds, save_timing, timing_path
+from gateway.store.artifacts import (
+    load_designs,
+    load_thresholds,
+    output_dir,
+    save_timing,
+    timing_path,
+)
 from gateway.store.config import load_system
 from gateway.workflows import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, hil_codec
 
@@ -65,6 +72,8 @@ def _make_gateways(
 
 
 def _do_gateway(args: argparse.Namespace) -> int:
+    if args.record:
+        output_dir(Path(args.record), "recording directory (--record)")
     system = load_system(args.config)
     codec = hil_codec(system)
     nodes = _make_gateways(args, system, codec)
@@ -150,10 +159,5 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     add_monitor_arguments(p)
     add_realtime_argument(p)
-    p.add_argument(
-        "--idle-timeout",
-        type=float,
-        default=None,
-        help="exit this many seconds after the last frame (default: run until a signal)",
-    )
+    add_idle_timeout_argument(p)
     p.set_defaults(func=_do_gateway)

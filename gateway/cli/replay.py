@@ -16,11 +16,11 @@ from gateway.cli._options import (
 )
 from gateway.cli._output import bus_diagnosis, table
 from gateway.errors import ConfigError
-from gateway.logs.buslog import audit_for, open_log, read_log
+from gateway.logs.buslog import audit_for, open_log, read_log, require_frames
 from gateway.logs.replay import Pacer, gateway_inputs, play_to_bus, replay
 from gateway.runtime.node import Shutdown
 from gateway.runtime.rig import make_gateway_node, scenario_signals, state_transitions
-from gateway.store.artifacts import load_designs, load_thresholds
+from gateway.store.artifacts import load_designs, load_thresholds, output_dir
 from gateway.store.config import load_scenario, load_system
 from gateway.workflows import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, hil_codec
 
@@ -34,7 +34,8 @@ def _do_replay(args: argparse.Namespace) -> int:
     codec = hil_codec(system)
     source: Path = args.log_file
     audit = audit_for(source, codec.frame_ids)
-    frames = read_log(source, audit)
+    scenario = None if args.scenario is None else load_scenario(args.scenario)
+    frames = require_frames(read_log(source, audit), audit)
     if args.to_bus:
         bus = open_bus(args)
         started = time.perf_counter()
@@ -67,6 +68,8 @@ def _do_replay(args: argparse.Namespace) -> int:
     out = args.out or source.with_name(f"{source.stem}.replay{source.suffix}")
     if out.resolve() == source.resolve():
         raise ConfigError(f"--out: expected a file other than the log replayed, got {out}")
+    if args.record:
+        output_dir(args.record, "recording directory (--record)")
     recording_id = args.recording_id or f"hil-fdi-replay-{source.stem}"
     monitor = monitor_config(args, system.frame_period)
     log = open_log(out)
@@ -99,6 +102,11 @@ def _do_replay(args: argparse.Namespace) -> int:
             log.close()
     report = audit.report()
     _print_log_report(report)
+    if result.cycles == 0:
+        raise ConfigError(
+            f"{source}: expected this rig's frames (FCC_Command, the SYNC, starts each cycle),"
+            f" got {result.frames} frames and no cycle to diagnose"
+        )
     rate = result.cycles / result.elapsed if result.elapsed > 0 else float("inf")
     print(
         f"replayed {result.frames} frames ({result.cycles} cycles of"
@@ -123,9 +131,8 @@ def _do_replay(args: argparse.Namespace) -> int:
         )
     if args.record:
         print(f"recordings: rerun {args.record}/*.rrd")
-    if args.scenario is None:
+    if scenario is None:
         return 0
-    scenario = load_scenario(args.scenario)
     signals = scenario_signals(system, scenario)
     cycles = min(result.cycles, signals.cycles)
     outcome_table, verdict, code = bus_diagnosis(system, result.observer, signals, cycles)

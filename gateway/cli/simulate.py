@@ -9,10 +9,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gateway.cli._options import add_config_argument
+from gateway.cli._options import add_config_argument, int_in
 from gateway.cli._output import OUTCOME_HEADERS, REPORTER, outcome_rows, table
 from gateway.errors import ConfigError
 from gateway.sim.outcome import Outcome, alarm_series, evaluate
+from gateway.store.artifacts import output_dir
 from gateway.store.config import load_scenario, load_system
 from gateway.workflows import (
     DEFAULT_DESIGN,
@@ -35,10 +36,10 @@ def _do_simulate(args: argparse.Namespace) -> int:
 
     system = load_system(args.config)
     scenario = load_scenario(args.scenario)
+    out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-simulate")
+    output_dir(out_dir, "output directory (--out-dir)")
     designs = ensure_design(system, args.design, REPORTER)
     thresholds = ensure_thresholds(system, designs, args.thresholds, scenario, REPORTER)
-    out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-simulate")
-    out_dir.mkdir(parents=True, exist_ok=True)
 
     result = run_simulation(
         system,
@@ -142,13 +143,13 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     p.add_argument(
         "--validation-runs",
-        type=int,
+        type=int_in(0),
         default=10,
         help="fault-free runs on fresh seeds to count false alarms (default 10)",
     )
     p.add_argument(
         "--validation-seed-base",
-        type=int,
+        type=int_in(0),
         default=VALIDATION_SEED_BASE,
         help=f"first validation seed (default {VALIDATION_SEED_BASE})",
     )

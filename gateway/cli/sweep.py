@@ -6,9 +6,10 @@ Why no feasible design of Theorem 1 beats r = 0 is explained in ``docs/paper.md`
 from __future__ import annotations
 
 import argparse
+import math
 from typing import TYPE_CHECKING
 
-from gateway.cli._options import add_config_argument
+from gateway.cli._options import add_config_argument, number_in
 from gateway.cli._output import ProgressLine, table
 from gateway.model.system import PaperParameters
 from gateway.store.config import load_system
@@ -18,10 +19,29 @@ if TYPE_CHECKING:
 
 
 def _floats(text: str) -> list[float]:
+    """Comma-separated finite numbers > 0 (``--alphas``, ``--phis``), at least one."""
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from exc
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers > 0, e.g. 0.01,0.1, got {text!r}"
+        )
+    return values
+
+
+def _agents(text: str) -> list[int]:
+    """Comma-separated agent ids (``--agents``), at least one."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if not values:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated agent ids, e.g. 1,3, got {text!r}"
+        )
+    return values
 
 
 def _do_sweep(args: argparse.Namespace) -> int:
@@ -86,13 +106,13 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     p.add_argument(
         "--agents",
-        type=lambda s: [int(v) for v in s.split(",")],
+        type=_agents,
         default=None,
         help="comma-separated gateway agents (default: all)",
     )
     p.add_argument(
         "--time-limit",
-        type=float,
+        type=number_in(0.0, above=True, unit="s"),
         default=20.0,
         help="seconds per solver and cell before the cell counts as NO (default 20)",
     )

@@ -23,6 +23,7 @@ record after the file is open:
 from __future__ import annotations
 
 import io
+import itertools
 import re
 from collections.abc import Generator, Iterable, Iterator
 from pathlib import Path
@@ -249,6 +250,27 @@ def read_log(path: Path | str, audit: LogAudit) -> Iterator[can.Message]:
     return _read_binary(path, suffix, audit)
 
 
+def require_frames(frames: Iterator[can.Message], audit: LogAudit) -> Iterator[can.Message]:
+    """``frames`` (of :func:`read_log`), once the log is seen to hold at least one frame.
+
+    Raises
+    ------
+    ConfigError
+        If it holds none: the file is empty, or nothing in it could be read (not a bus log, or
+        another format under this suffix); the message says which, with the first bad line.
+    """
+    first = next(frames, None)
+    if first is None:
+        bad = audit.report().bad
+        why = (
+            f"{bad.count} unreadable {audit.unit}s, first at {audit.unit} {bad.first}: {bad.detail}"
+            if bad.count
+            else "the file is empty"
+        )
+        raise ConfigError(f"{audit.source}: expected CAN frames, found none ({why})")
+    return itertools.chain([first], frames)
+
+
 def audit_for(path: Path | str, known_ids: Iterable[int]) -> LogAudit:
     """An empty audit of the log at ``path``: candump logs count lines, the others records."""
     unit: LogUnit = "line" if Path(path).suffix.lower() == ".log" else "record"
@@ -381,4 +403,5 @@ __all__ = [
     "open_log",
     "parse_candump_line",
     "read_log",
+    "require_frames",
 ]
