@@ -25,6 +25,7 @@ from gateway.cli._options import (
     add_config_argument,
     add_log_arguments,
     int_in,
+    number_in,
     open_bus,
 )
 from gateway.cli._output import (
@@ -45,7 +46,12 @@ from gateway.runtime.rig import build_and_run, status_marks
 from gateway.runtime.watch import TimingWatcher
 from gateway.sim.bus_faults import RuleCounts
 from gateway.sim.scenario import Scenario, Signals
-from gateway.store.artifacts import load_fault_episodes, save_timing, timing_path
+from gateway.store.artifacts import (
+    load_fault_episodes,
+    output_dir,
+    save_timing,
+    timing_path,
+)
 from gateway.store.config import load_scenario, load_system, preset_path
 from gateway.synthesis.design import FilterDesign
 from gateway.workflows import (
@@ -226,7 +232,7 @@ def _do_demo(args: argparse.Namespace) -> int:
         system, designs, args.thresholds or DEFAULT_THRESHOLDS, load_scenario(), REPORTER
     )
     out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-demo")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir, "output directory (--out-dir)")
     recording_id = f"hil-fdi-{uuid.uuid4()}"
     log = None if args.no_log else open_log(args.log or out_dir / "bus.log", args.log_max_bytes)
     started = time.perf_counter()
@@ -533,7 +539,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     p.add_argument("--no-log", action="store_true", help="do not log the bus")
     p.add_argument(
         "--start-delay",
-        type=float,
+        type=number_in(0.0, unit="s"),
         default=2.0,
         help="multi-process: seconds for the nodes to start before the SYNC",
     )
