@@ -14,6 +14,7 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   replay     diagnose a recorded bus log offline, or play it onto a bus
   inject     fault injector: drop, delay, duplicate, corrupt, replace, flood frames on a bus
   bench      the gateway's cost per cycle and the frame rate it sustains
+  soak       hours of the fault-free gateway path, every FAULT counted
 
 One module per command, as cantools' ``subparsers``: ``add_subparser(subparsers)`` adds the
 command's parser and sets its ``func`` to ``_do_<command>(args) -> int``. The options several
@@ -42,6 +43,7 @@ from gateway.cli import (
     inject,
     replay,
     simulate,
+    soak,
     sweep,
 )
 from gateway.errors import GatewayError
@@ -69,6 +71,7 @@ COMMANDS: tuple[Command, ...] = (
     replay,
     inject,
     bench,
+    soak,
 )
 """The commands, in the order ``hil-fdi --help`` lists them."""
 

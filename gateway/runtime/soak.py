@@ -1,0 +1,338 @@
+"""The rig without a bus, and the soak of the gateway path that runs on it.
+
+:class:`InProcessRig` wires the FCC, the ECUs and the gateways frame by frame in one thread, in
+the order the embedded bus delivers them (:func:`gateway.runtime.node.run_embedded`), without
+python-can's ``virtual`` bus: every frame a node sends is handed to every other node before the
+next one, the SYNC of cycle ``k`` is stamped ``start + k T`` and each later frame 1 µs after
+the one before. An optional :class:`FaultInjector` is offered every frame with ``k`` and
+``k T``, and its held and flood frames go out right after the SYNC, as on the embedded bus.
+It is 5-10 times faster than the embedded bus, which is what a soak of hours needs.
+
+:func:`soak` runs the fault-free gateway path (commands, ECU plants, decoding, alignment,
+filter, decision, status frames) for a number of simulated hours, in blocks of fresh nodes
+with fresh seeds, and counts every FAULT any gateway put in a GW_Status frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import can
+
+from gateway.bus.codec import FrameCodec
+from gateway.bus.frames import StatusFrame
+from gateway.bus.protocol import AgentState
+from gateway.errors import FrameError
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.runtime.node import GatewayGroup, GatewayNode, message_of
+from gateway.runtime.rig import make_gateway_node, scenario_signals
+from gateway.sim.bus_faults import FaultInjector, RawFrame
+from gateway.sim.scenario import Scenario, Signals
+from gateway.synthesis.design import FilterDesign
+from sim_ecus.nodes import EcuGroup, EcuNode, FccNode, ecu_for
+
+
+class Node(Protocol):
+    """Anything on the rig: frames in, frames out."""
+
+    def on_message(self, msg: can.Message) -> list[can.Message]: ...
+
+
+FrameLog = Callable[[can.Message], None]
+
+
+class InProcessRig:
+    """FCC, ECUs, gateways and any other node, frames handed over in bus order, no bus.
+
+    Parameters
+    ----------
+    fcc
+        The SYNC's sender.
+    nodes
+        Every other node; each gets every frame it did not send itself.
+    period
+        The frame period ``T`` (time stamps, and ``t`` for the injector).
+    injector
+        Bus faults, offered every frame as on the embedded bus; ``None``: none.
+    log
+        Given every frame on the bus, in the order the nodes see them.
+    start
+        Time stamp of the SYNC of cycle 0.
+    """
+
+    def __init__(
+        self,
+        fcc: FccNode,
+        nodes: Sequence[Node],
+        period: float,
+        *,
+        injector: FaultInjector[Node | None] | None = None,
+        log: FrameLog | None = None,
+        start: float = 0.0,
+    ) -> None:
+        self.fcc = fcc
+        self.nodes = tuple(nodes)
+        self.period = period
+        self.injector = injector
+        self.log = log
+        self.start = start
+        self.cycles = 0  # cycles run so far
+        self._tick = start
+
+    def run(self, cycles: int) -> None:
+        """Run the next ``cycles`` cycles."""
+        for _ in range(cycles):
+            self.cycle()
+
+    def cycle(self) -> None:
+        """One cycle: the SYNC, then everything it sets off, until no frame is in flight."""
+        k = self.cycles
+        self._tick = max(self.start + k * self.period, self._tick + 1e-6) - 1e-6
+        queue: list[tuple[can.Message, Node | None]] = []
+        self._offer(self.fcc.command(k), None, k, queue)
+        if self.injector is not None:
+            self._put(self.injector.due(k, k * self.period), queue)
+        while queue:
+            msg, sender = queue.pop(0)
+            for node in self.nodes:
+                if node is not sender:
+                    for out in node.on_message(msg):
+                        self._offer(out, node, k, queue)
+        self.cycles += 1
+
+    def _offer(
+        self,
+        msg: can.Message,
+        sender: Node | None,
+        k: int,
+        queue: list[tuple[can.Message, Node | None]],
+    ) -> None:
+        injector = self.injector
+        if injector is None or not injector.watches(msg.arbitration_id):
+            self._stamp(msg, sender, queue)
+            return
+        raw = RawFrame(msg.arbitration_id, bytes(msg.data))
+        frames = injector.offer(raw, sender, k, k * self.period)
+        for frame, tag in frames:
+            self._stamp(message_of(frame, msg), tag, queue)
+
+    def _put(
+        self,
+        frames: list[tuple[RawFrame, Node | None]],
+        queue: list[tuple[can.Message, Node | None]],
+    ) -> None:
+        for frame, tag in frames:
+            self._stamp(message_of(frame), tag, queue)
+
+    def _stamp(
+        self,
+        msg: can.Message,
+        sender: Node | None,
+        queue: list[tuple[can.Message, Node | None]],
+    ) -> None:
+        self._tick += 1e-6
+        msg.timestamp = self._tick
+        if self.log is not None:
+            self.log(msg)
+        queue.append((msg, sender))
+
+
+@dataclass
+class Rig:
+    """The nodes of one in-process run of a scenario."""
+
+    signals: Signals
+    rig: InProcessRig
+    ecus: dict[int, EcuNode]
+    gateways: dict[int, GatewayNode]
+
+
+def build_rig(
+    system: SystemConfig,
+    designs: Mapping[int, FilterDesign],
+    thresholds: Thresholds,
+    scenario: Scenario,
+    *,
+    codec: FrameCodec | None = None,
+    injector: FaultInjector[Node | None] | None = None,
+    listeners: Sequence[Node] = (),
+    log: FrameLog | None = None,
+    grouped: bool = True,
+) -> Rig:
+    """The FCC, one ECU per actuator and one gateway per agent playing ``scenario`` (its own
+    seed), on an :class:`InProcessRig`; ``listeners`` are further nodes (status taps).
+
+    ``grouped``: the ECUs as one :class:`EcuGroup` and the gateways as one
+    :class:`GatewayGroup` (each frame decoded once for all of them, the frames sent the same,
+    byte for byte: ``tests/runtime/test_gateway_group.py``), about twice as fast; else each
+    node on its own, decoding every frame itself."""
+    codec = codec or FrameCodec(agents=system.agent_ids)
+    signals = scenario_signals(system, scenario)
+    fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
+    ecus = {
+        j: ecu_for(codec, system.models[j], system.frame_period, signals) for j in fcc.agent_ids
+    }
+    gateways = {i: make_gateway_node(i, designs, thresholds, codec) for i in system.agent_ids}
+    nodes: list[Node] = (
+        [EcuGroup(list(ecus.values())), GatewayGroup(list(gateways.values()))]
+        if grouped
+        else [*ecus.values(), *gateways.values()]
+    )
+    rig = InProcessRig(
+        fcc,
+        [*nodes, *listeners],
+        system.frame_period,
+        injector=injector,
+        log=log,
+    )
+    return Rig(signals, rig, ecus, gateways)
+
+
+class FaultCounter:
+    """A node that decodes every GW_Status frame and counts the FAULT verdicts in them."""
+
+    def __init__(self, codec: FrameCodec) -> None:
+        self.codec = codec
+        self._ids = frozenset(codec.frame_id("status", j) for j in codec.agents)
+        self.status_frames = 0
+        self.faults = 0  # (frame, agent) pairs reported FAULT
+        self.undecodable = 0
+        self.first: list[tuple[int, int, int]] = []  # (gateway, agent, cycle counter), up to 20
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        if msg.arbitration_id not in self._ids:
+            return []
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError:
+            self.undecodable += 1
+            return []
+        if isinstance(frame, StatusFrame):
+            self.status_frames += 1
+            for agent, state in frame.states.items():
+                if state is AgentState.FAULT:
+                    self.faults += 1
+                    if len(self.first) < 20:
+                        self.first.append((frame.agent, agent, frame.cycle))
+        return []
+
+
+@dataclass(frozen=True, slots=True)
+class SoakBlock:
+    """What one block of the soak did."""
+
+    index: int
+    seed: int
+    cycles: int
+    processed: int  # cycles decided, summed over the gateways
+    status_frames: int
+    faults: int  # FAULT verdicts in GW_Status frames
+    bad_frames: int  # frames any gateway counted bad (none expected)
+    cpu_seconds: float
+
+
+@dataclass(frozen=True, slots=True)
+class SoakSummary:
+    """The soak's totals."""
+
+    blocks: tuple[SoakBlock, ...]
+    period: float
+
+    @property
+    def cycles(self) -> int:
+        return sum(b.cycles for b in self.blocks)
+
+    @property
+    def simulated_hours(self) -> float:
+        return self.cycles * self.period / 3600
+
+    @property
+    def faults(self) -> int:
+        return sum(b.faults for b in self.blocks)
+
+    @property
+    def bad_frames(self) -> int:
+        return sum(b.bad_frames for b in self.blocks)
+
+    @property
+    def cpu_seconds(self) -> float:
+        return sum(b.cpu_seconds for b in self.blocks)
+
+    @property
+    def cycles_per_cpu_second(self) -> float:
+        return self.cycles / self.cpu_seconds if self.cpu_seconds > 0 else float("nan")
+
+
+def fault_free(scenario: Scenario, duration: float, seed: int) -> Scenario:
+    """``scenario`` (its commands and admissible set) without faults or bus faults, for
+    ``duration`` s with ``seed``."""
+    return dataclasses.replace(scenario, duration=duration, seed=seed, faults=(), bus_faults=())
+
+
+def soak(
+    system: SystemConfig,
+    designs: Mapping[int, FilterDesign],
+    thresholds: Thresholds,
+    scenario: Scenario,
+    cycles: int,
+    *,
+    block_cycles: int = 600_000,
+    seed: int = 0,
+    on_block: Callable[[SoakBlock], None] | None = None,
+    chunk: int = 60_000,
+    on_chunk: Callable[[int, int], None] | None = None,
+) -> SoakSummary:
+    """The fault-free gateway path for ``cycles`` cycles: blocks of ``block_cycles`` (the last
+    one shorter), each a fresh run of FCC, ECUs and gateways playing ``scenario`` without
+    faults with its own seed (``seed + block index``), so each block also soaks a start-up.
+
+    ``on_block`` is given each finished block; ``on_chunk(done, cycles)`` is called every
+    ``chunk`` cycles of the whole soak (progress).
+    """
+    codec = FrameCodec(agents=system.agent_ids)
+    blocks: list[SoakBlock] = []
+    done = 0
+    index = 0
+    while done < cycles:
+        n = min(block_cycles, cycles - done)
+        block_seed = seed + index
+        counter = FaultCounter(codec)
+        run = build_rig(
+            system,
+            designs,
+            thresholds,
+            fault_free(scenario, n * system.frame_period, block_seed),
+            codec=codec,
+            listeners=[counter],
+        )
+        cpu = time.process_time()
+        left = n
+        while left:
+            step = min(chunk - done % chunk, left)
+            run.rig.run(step)
+            left -= step
+            done += step
+            if on_chunk is not None and done % chunk == 0:
+                on_chunk(done, cycles)
+        block = SoakBlock(
+            index,
+            block_seed,
+            n,
+            sum(g.monitor.processed for g in run.gateways.values()),
+            counter.status_frames,
+            counter.faults,
+            sum(sum(g.counters.bad.values()) for g in run.gateways.values()),
+            time.process_time() - cpu,
+        )
+        for g in run.gateways.values():
+            g.close()
+        blocks.append(block)
+        if on_block is not None:
+            on_block(block)
+        index += 1
+    return SoakSummary(tuple(blocks), system.frame_period)
