@@ -58,7 +58,7 @@ def _do_soak(args: argparse.Namespace) -> int:
         seed=args.seed,
         on_block=on_block,
     )
-    rows = [
+    rows: list[list[object]] = [
         ["cycles", f"{summary.cycles:,}"],
         ["simulated hours", f"{summary.simulated_hours:.3f}"],
         ["gateway cycles decided", f"{sum(b.processed for b in summary.blocks):,}"],
