@@ -286,13 +286,15 @@ def soak(
     on_block: Callable[[SoakBlock], None] | None = None,
     chunk: int = 60_000,
     on_chunk: Callable[[int, int], None] | None = None,
+    listeners: Sequence[Node] = (),
 ) -> SoakSummary:
     """The fault-free gateway path for ``cycles`` cycles: blocks of ``block_cycles`` (the last
     one shorter), each a fresh run of FCC, ECUs and gateways playing ``scenario`` without
     faults with its own seed (``seed + block index``), so each block also soaks a start-up.
 
     ``on_block`` is given each finished block; ``on_chunk(done, cycles)`` is called every
-    ``chunk`` cycles of the whole soak (progress).
+    ``chunk`` cycles of the whole soak (progress); ``listeners`` are on the bus of every
+    block (status taps).
     """
     codec = FrameCodec(agents=system.agent_ids)
     blocks: list[SoakBlock] = []
@@ -308,7 +310,7 @@ def soak(
             thresholds,
             fault_free(scenario, n * system.frame_period, block_seed),
             codec=codec,
-            listeners=[counter],
+            listeners=[counter, *listeners],
         )
         cpu = time.process_time()
         left = n
