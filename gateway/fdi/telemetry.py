@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     from gateway.model.agents import FloatArray
 
 BINS = 50_000  # histogram bins: 1 µs up to 50 ms at the 1 ms frame period
+_INF = math.inf  # a module constant: cheaper than math.inf on the per-frame path
 LATE_LIMITS = (0.002, 0.005)  # the "later than" counts of the summary, in seconds
 KEEP_EPISODES = 1000  # fault episodes kept (the latest); older ones are only counted
 
@@ -103,7 +104,8 @@ class LatencyHistogram:
     Values at or beyond the cap go into one overflow bin: a quantile that falls there is
     reported as the exact maximum, an upper bound. Negative values (a frame stamped before its
     SYNC: clocks that disagree) are counted in ``negative`` and in the first bin. ``min`` and
-    ``max`` are exact. NaN is not a latency: counted in ``invalid`` and left out. Memory is
+    ``max`` are exact. NaN and infinities are not latencies: counted in ``invalid`` and left
+    out. Memory is
     ``bins + 1`` 64-bit counters whatever the number of samples.
     """
 
@@ -141,13 +143,13 @@ class LatencyHistogram:
         return self.bins * self.resolution
 
     def add(self, value: float) -> None:
-        if value >= 0:
+        if 0 <= value < _INF:
             i = int(value * self._inverse)
             self._counts[i if i < self.bins else self.bins] += 1
-        elif value < 0:
+        elif -_INF < value < 0:
             self.negative += 1
             self._counts[0] += 1
-        else:  # NaN
+        else:  # NaN or infinite: a time stamp no clock gives (found by the fuzz test)
             self.invalid += 1
             return
         self.count += 1

@@ -56,6 +56,11 @@ def test_overflow_and_negative_values() -> None:
     assert s.later_than(0.005) == 2
     h.add(math.nan)
     assert h.invalid == 1 and h.count == 5
+    # Infinite differences (a frame stamped +-inf, found by tests/robustness/test_fuzz.py:
+    # they raised OverflowError out of the receive loop) are not latencies either.
+    h.extend([math.inf, -math.inf])
+    assert h.invalid == 3 and h.count == 5
+    assert s.max == 0.7 and h.stats().min == -1e-3
 
 
 def test_memory_is_bounded_by_the_bins() -> None:
