@@ -19,6 +19,7 @@ from __future__ import annotations
 import gc
 import math
 import resource
+import time
 from pathlib import Path
 
 import can
@@ -140,6 +141,7 @@ def test_a_million_fuzzed_frames_raise_nothing_and_memory_stays_bounded(
     exceptions: list[str] = []
     fed = 0
     rss_half = 0.0
+    cpu = time.process_time()
     for k in range(FUZZ_CYCLES):
         rig.cycle()
         now = 100.0 + k * T
@@ -158,6 +160,7 @@ def test_a_million_fuzzed_frames_raise_nothing_and_memory_stays_bounded(
             rss_half = _rss_mb()
     gc.collect()
     rss_end = _rss_mb()
+    cpu = time.process_time() - cpu
     processed = node.monitor.processed
     not_ok = 0  # clean cycles after which some verdict was still not OK
     for k in range(CLEAN_CYCLES):
@@ -167,7 +170,8 @@ def test_a_million_fuzzed_frames_raise_nothing_and_memory_stays_bounded(
     decided = node.monitor.processed - processed
     print(
         f"\nfuzz: {fed:,} frames ({fuzzer.kinds} of them CRC-valid) into gateway 2 over"
-        f" {FUZZ_CYCLES:,} real cycles; exceptions {len(exceptions)}; bad frames"
+        f" {FUZZ_CYCLES:,} real cycles in {cpu:.0f} s of CPU;"
+        f" exceptions {len(exceptions)}; bad frames"
         f" {dict(sorted(node.counters.bad.items()))}, foreign {node.counters.foreign:,};"
         f" RSS {rss_half:.1f} -> {rss_end:.1f} MB over the second half;"
         f" events {node.events.total:,} ({len(node.events)} kept);"
