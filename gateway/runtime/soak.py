@@ -6,7 +6,8 @@ python-can's ``virtual`` bus: every frame a node sends is handed to every other 
 next one, the SYNC of cycle ``k`` is stamped ``start + k T`` and each later frame 1 µs after
 the one before. An optional :class:`FaultInjector` is offered every frame with ``k`` and
 ``k T``, and its held and flood frames go out right after the SYNC, as on the embedded bus.
-It is 5-10 times faster than the embedded bus, which is what a soak of hours needs.
+It saves the python-can bus objects (a send and a receive per node per frame), which is what a
+soak of hours needs.
 
 :func:`soak` runs the fault-free gateway path (commands, ECU plants, decoding, alignment,
 filter, decision, status frames) for a number of simulated hours, in blocks of fresh nodes
