@@ -116,6 +116,9 @@ class SourceHealth:
     reordered: int = 0  # frames that came after a newer frame of the same source
     last_alive: int | None = None  # of the newest frame (the highest cycle) seen
     last_cycle: int | None = None
+    # The cycles between its newest two frames, when there were any: (first, last, how many
+    # of them it did not answer), from their alive counters; None when they cannot tell.
+    skipped: tuple[int, int, int] | None = None
 
 
 @dataclass
@@ -386,11 +389,28 @@ class GatewayMonitor:
             cycles, step = h.last_cycle - cycle, self.counters.alive.wrap(h.last_alive - alive)
         else:
             cycles, step = cycle - h.last_cycle, self.counters.alive.wrap(alive - h.last_alive)
+            if cycles > 1:
+                told = cycles < modulo and 1 <= step <= cycles
+                h.skipped = (h.last_cycle + 1, cycle - 1, cycles - step) if told else None
             h.last_alive, h.last_cycle = alive, cycle
         ok = cycles > 0 and (cycles >= modulo or 1 <= step <= cycles)
         if not ok:
             h.counter_jumps += 1
         return ok
+
+    def _ecu_stepped(self, agent: int, cycle: int, p: _Pending) -> bool:
+        """Did ``agent``'s ECU step on ``cycle``, whose SYNC this gateway lost? An ECU steps
+        on the SYNC and answers it, and advances its alive counter per answer: a frame of that
+        cycle says yes; the alive counters of its frames around the cycle say whether it
+        answered the cycles between them. When they cannot tell (a longer gap that it answered
+        in part, or no frame since), it is taken to have stepped: the safe side of the bound."""
+        if agent in p.positions or agent in p.invalid:
+            return True
+        skipped = self.health[agent].skipped
+        if skipped is None or not skipped[0] <= cycle <= skipped[1]:
+            return True
+        first, last, unanswered = skipped
+        return unanswered != last - first + 1
 
     # --- processing ------------------------------------------------------------------------
 
@@ -502,7 +522,12 @@ class GatewayMonitor:
                 if self._was_available[q] or self._gap[q, 0] < 0:
                     self._gap[q] = (cycle, -1)
                 self._was_available[q] = False
-                self.recovery.lost(q, x_next, stepped=command_ok)
+                self.recovery.lost(
+                    q,
+                    x_next,
+                    stepped=command_ok,
+                    ecu_stepped=command_ok or self._ecu_stepped(j, cycle, p),
+                )
                 self.latch.reset(q)
                 states.append(reason[q])
                 continue

@@ -14,17 +14,26 @@ The bound, per block ``q`` with states ``s``, elementwise absolute values ``|.|`
 
 * **transient**: ``|C_q A_q^k e| <= D_q[k] · |e|`` with ``D_q[k] = max_{k' >= k} |C_q A_q^k'|``
   (tail maximum, so that once below the headroom it stays below);
-* **one coasted cycle** adds at most the correction the data would have made:
-  ``|e| <- |A_coast| |e| + nu_max`` with ``nu = x[k+1] - (A_coast x[k] + B_u u[k])``, the
-  observer's correction on a cycle with data, whose largest absolute value per state is
-  measured online on the cycles the block was evaluated within its thresholds;
-* **a cycle without a command** is not stepped at all (the ECUs did not step either when the
-  FCC skipped it); if they did, the filter is one step behind, which is at most the largest
-  per-cycle state change ``dx_max`` seen: ``|e| <- |e| + dx_max``;
+* **one coasted cycle** sends the error through the coast and misses the correction the data
+  would have made, ``nu = x[k+1] - (A_coast x[k] + B_u u[k])``: ``|e| <- |A_coast| |e|``, and
+  the missed ``nu`` is kept apart. It lies in the range of ``[A_q - A_coast,q, B_z,q]``
+  (orthonormal basis ``U``, :func:`correction_basis`), and two bounds of it are measured
+  online on the cycles the block was evaluated within its thresholds: the largest ``|nu|``
+  per state, ``nu_max``, and the largest ``|U^T nu|`` per direction, ``w_max``. Its transient
+  is bounded by the smaller of ``|C_q A_q^k U| w_max`` and ``|C_q A_q^k| nu_max`` (tail
+  maxima); the basis keeps the directions the correction really takes, where the states'
+  separate maxima add up. The next coasted cycle, or the next gap, takes it into ``e``;
+* **a cycle without a command** is not stepped at all. When the ECU did not step either (the
+  SYNC was lost for every node, or the FCC skipped the cycle: the ECU's alive counter shows
+  it did not answer that cycle, see ``GatewayMonitor._ecu_stepped``) the error does not
+  grow. When it did step, or nothing tells whether it did, the filter is one step behind,
+  which is at most the largest per-cycle state change ``dx_max`` seen:
+  ``|e| <- |e| + dx_max``;
 * **never worse than not knowing**: ``|e| <= |x| + x_max``, with ``x_max`` the largest
   ``|x|`` seen (the true state is of that size).
 
-After a gap the block is ``NOT_READY`` for the first ``k`` with ``D_q[k] · |e| <= headroom``:
+After a gap the block is ``NOT_READY`` for the first ``k`` at which the transient bound of
+``e`` and of the missed correction fits the headroom:
 0 cycles for a one-cycle gap of the paper design (a late or bad frame costs its cycle), about
 300 after 200 cycles, about 500 at most (the EHA block, pole 0.987). A gateway that starts or
 joins mid-run does not know the plant's state: its error is ``x*`` itself, bounded by twice the
@@ -53,10 +62,21 @@ MIN_HEADROOM = 0.1  # of the half band, when the calibration left (almost) no ma
 POWERS = 256  # |A_q^k| kept for k below this (a gap after an older error decays it slowly)
 JOIN_FACTOR = 2.0  # the unknown state at a join: at most this times the largest |x| seen
 
+# One missed correction ``nu``: the bound of its coefficients in the block's correction basis
+# and the bound of ``|nu|`` in states (both hold; each is the tighter one somewhere).
+Missed = tuple[FloatArray, FloatArray]
+
 
 @dataclass(frozen=True, slots=True)
 class BlockBound:
-    """What the bound needs of one filter block (states ``states``, residual ``output``)."""
+    """What the bound needs of one filter block (states ``states``, residual ``output``).
+
+    ``basis`` (``n x r``, orthonormal columns) spans every correction the block's data can make,
+    ``nu = (A_q - A_coast,q) x + B_z,q z``: the columns of that map's range. An error made of
+    one missed correction is ``basis @ w``; its transient is bounded by ``basis_decay[k] @ |w|``,
+    much closer to the truth than ``decay[k] @ |basis| |w|`` (for the paper's EHA block the
+    range is one direction: the bound is then exact but for the size of ``w``).
+    """
 
     output: int
     states: slice
@@ -65,37 +85,94 @@ class BlockBound:
     coast: FloatArray  # |A_coast| of the block
     headroom: float
     powers: FloatArray  # (POWERS, n, n): |A_q^k| for the short ages a gap usually comes after
+    basis: FloatArray  # (n, r): the directions of the data's correction
+    basis_decay: FloatArray  # (horizon, r): tail maximum of |C_q A_q^k basis|
+    basis_powers: FloatArray  # (POWERS, n, r): |A_q^k basis|
+    coast_basis: FloatArray  # (n, r): |A_coast basis|
 
-    def cycles_to_fit(self, error: FloatArray, since: int = 0) -> int:
-        """Cycles after ``since`` until the transient of ``error`` fits the headroom."""
+    def cycles_to_fit(self, error: FloatArray, missed: Missed | None = None, since: int = 0) -> int:
+        """Cycles after ``since`` until the transient of ``error`` (elementwise, in states) and
+        of the correction ``missed`` fits the headroom."""
         horizon = self.decay.shape[0]
         if since >= horizon:
             return 0
         transient = self.decay[since:] @ error
+        if missed is not None:
+            coefficients, states = missed
+            transient += np.minimum(
+                self.basis_decay[since:] @ coefficients, self.decay[since:] @ states
+            )
         fits = np.flatnonzero(transient <= self.headroom)
         return int(fits[0]) if fits.size else horizon - since
 
-    def transient(self, error: FloatArray, cycles: int) -> float:
-        """Bound of the residual transient of ``error`` from ``cycles`` on (tail maximum)."""
+    def transient(self, error: FloatArray, cycles: int, missed: Missed | None = None) -> float:
+        """Bound of the residual transient of ``error`` (and ``missed``) from ``cycles`` on
+        (tail maximum)."""
         if cycles >= self.decay.shape[0]:
             return 0.0
-        return float(self.decay[cycles] @ error)
+        bound = float(self.decay[cycles] @ error)
+        if missed is not None:
+            coefficients, states = missed
+            bound += min(
+                float(self.basis_decay[cycles] @ coefficients), float(self.decay[cycles] @ states)
+            )
+        return bound
 
-    def decayed(self, error: FloatArray, cycles: int) -> FloatArray:
-        """Bound of an error ``error`` after ``cycles`` cycles with data: ``|A_q^k| |e|``."""
+    def decayed(self, error: FloatArray, cycles: int, missed: Missed | None = None) -> FloatArray:
+        """Bound of an error ``error`` (and ``missed``) after ``cycles`` cycles with data,
+        elementwise in states: ``|A_q^k| |e|``, and for the correction ``basis w`` the smaller
+        of ``|A_q^k basis| |w|`` and ``|A_q^k| |basis w|``."""
         if cycles >= self.decay.shape[0]:
             return np.zeros_like(error)  # below 1e-12 of its peak: gone
         if cycles < self.powers.shape[0]:
-            return np.asarray(self.powers[cycles] @ error)
-        return np.asarray(np.abs(np.linalg.matrix_power(self.a, cycles)) @ error)
+            power, basis_power = self.powers[cycles], self.basis_powers[cycles]
+        else:
+            signed = np.linalg.matrix_power(self.a, cycles)
+            power, basis_power = np.abs(signed), np.abs(signed @ self.basis)
+        e = power @ error
+        if missed is not None:
+            coefficients, states = missed
+            e += np.minimum(basis_power @ coefficients, power @ states)
+        return np.asarray(e)
+
+    def coasted(self, error: FloatArray, missed: Missed) -> FloatArray:
+        """Bound of an error ``error`` and the correction ``missed`` after one coasted cycle."""
+        coefficients, states = missed
+        return np.asarray(
+            self.coast @ error + np.minimum(self.coast_basis @ coefficients, self.coast @ states)
+        )
+
+    def in_states(self, missed: Missed) -> FloatArray:
+        """Bound of the correction ``missed``, elementwise in states."""
+        coefficients, states = missed
+        return np.minimum(np.abs(self.basis) @ coefficients, states)
 
 
-def _abs_powers(a: FloatArray, count: int) -> FloatArray:
-    powers = np.empty((count, *a.shape))
-    p = np.eye(a.shape[0])
+def correction_basis(design: FilterDesign, states: slice) -> FloatArray:
+    """Orthonormal columns spanning the range of ``[A_q - A_coast,q, B_z,q]``: every
+    correction ``nu = x[k+1] - A_coast x[k] - B_u u[k]`` the block's data can make lies in it.
+    Its columns are scaled to unit length first (that keeps the range; ``B_z`` can be 10^13
+    times ``A``), so the directions dropped are those below NumPy's rank tolerance,
+    ``max(shape) eps`` of the largest singular value, of unit columns: rounding."""
+    n = states.stop - states.start
+    a = design.A[states, states] - design.A_coast[states, states]
+    correction = np.hstack([a, design.B_z[states]])
+    lengths = np.linalg.norm(correction, axis=0)
+    correction = correction[:, lengths > 0] / lengths[lengths > 0]
+    if correction.size == 0:
+        return np.zeros((n, 0))
+    u, sv, _ = np.linalg.svd(correction)
+    rank = int(np.count_nonzero(sv > sv[0] * max(correction.shape) * np.finfo(float).eps))
+    return np.ascontiguousarray(u[:, :rank])
+
+
+def _abs_powers(a: FloatArray, count: int, start: FloatArray | None = None) -> FloatArray:
+    """``|A^k start|`` for ``k < count`` (``start``: the identity by default)."""
+    p = np.eye(a.shape[0]) if start is None else start
+    powers = np.empty((count, *p.shape))
     for k in range(count):
         powers[k] = np.abs(p)
-        p = p @ a
+        p = a @ p
     return powers
 
 
@@ -111,18 +188,21 @@ def block_bounds(design: FilterDesign, thresholds: GatewayThresholds) -> tuple[B
         q = block.output
         a = design.A[s, s]
         c = design.C[q, s]
+        basis = correction_basis(design, s)
         rows = np.empty((HORIZON, block.stop - block.start))
+        basis_rows = np.empty((HORIZON, basis.shape[1]))
         power = c.copy()
         peak = float(np.max(np.abs(c))) or 1.0
         k = 0
         while k < HORIZON:
             rows[k] = np.abs(power)
+            basis_rows[k] = np.abs(power @ basis)
             power = power @ a
             k += 1
             if np.max(np.abs(power)) < 1e-12 * peak:
                 break
-        rows = rows[:k]
-        decay = np.maximum.accumulate(rows[::-1], axis=0)[::-1]
+        decay = np.maximum.accumulate(rows[:k][::-1], axis=0)[::-1]
+        basis_decay = np.maximum.accumulate(basis_rows[:k][::-1], axis=0)[::-1]
         bounds.append(
             BlockBound(
                 output=q,
@@ -132,6 +212,10 @@ def block_bounds(design: FilterDesign, thresholds: GatewayThresholds) -> tuple[B
                 coast=np.abs(design.A_coast[s, s]),
                 powers=_abs_powers(a, min(POWERS, k)),
                 headroom=float(max(margin[q], MIN_HEADROOM * half[q])),
+                basis=basis,
+                basis_decay=np.ascontiguousarray(basis_decay),
+                basis_powers=_abs_powers(a, min(POWERS, k), basis),
+                coast_basis=np.abs(design.A_coast[s, s] @ basis),
             )
         )
     return tuple(sorted(bounds, key=lambda b: b.output))
@@ -142,9 +226,10 @@ class Recovery:
 
     The monitor calls :meth:`observe` after every stepped cycle, :meth:`lost` for each cycle a
     component is unavailable, :meth:`resume` on its first cycle back and :meth:`ready` on every
-    available cycle. ``error[q]`` is the bound of the block's error ``age[q]`` available cycles
-    ago (at its join, or when it came back after a gap); a new gap starts from that error
-    decayed over those cycles.
+    available cycle. The bound of the block's error ``age[q]`` available cycles ago (at its
+    join, or when it came back after a gap) is ``error[q]`` (elementwise, in states) plus
+    ``missed[q]`` (of the block's correction basis: the correction its last coasted cycle
+    missed); a new gap starts from that error decayed over those cycles.
     """
 
     def __init__(self, design: FilterDesign, thresholds: GatewayThresholds, floor: int) -> None:
@@ -153,24 +238,44 @@ class Recovery:
         self._a_coast_t = np.ascontiguousarray(design.A_coast.T)
         self._b_u_t = np.ascontiguousarray(design.B_u.T)
         n = design.n_states
+        # The corrections' coefficients in every block's basis at once: nu @ _basis_t.
+        self._coefficients = []
+        start = 0
+        basis_t = np.zeros((n, sum(b.basis.shape[1] for b in self.blocks)))
+        for b in self.blocks:
+            r = b.basis.shape[1]
+            basis_t[b.states, start : start + r] = b.basis
+            self._coefficients.append(slice(start, start + r))
+            start += r
+        self._basis_t = np.ascontiguousarray(basis_t)
         self.x_max = np.zeros(n)
-        self.nu_max = np.zeros(n)
+        self.nu_max = np.zeros(n)  # largest |correction| per state
+        self.nu_basis_max = np.zeros(start)  # largest |coefficient| of a correction
         self.dx_max = np.zeros(n)
         self.nu_join = np.zeros(n)  # the same while joining: for a gap during the join only
+        self.nu_basis_join = np.zeros(start)
         self._block_of_state = np.zeros(n, dtype=np.int64)
+        self._block_of_coefficient = np.zeros(start, dtype=np.int64)
         for q, b in enumerate(self.blocks):
             self._block_of_state[b.states] = q
+            self._block_of_coefficient[self._coefficients[q]] = q
         self.dx_join = np.zeros(n)
         m = len(self.blocks)
         self.error = [np.zeros(b.states.stop - b.states.start) for b in self.blocks]
+        # The correction the last coasted cycle missed (none: zeros).
+        self.missed = [self._none(q) for q in range(m)]
         self.joining = np.ones(m, dtype=bool)  # no state known yet: the join bound applies
         self.at_rest = np.zeros(m, dtype=bool)  # joined at the loop's start: no join error
         self.join_age = np.zeros(m, dtype=np.int64)  # available cycles since the start
         self.age = np.zeros(m, dtype=np.int64)  # available cycles since the last gap
         self.wait = np.zeros(m, dtype=np.int64)  # after that gap: cycles NOT_READY (the bound)
         self.gap = np.zeros(m, dtype=np.int64)  # consecutive unavailable cycles
-        # At the start of the last gap: (error, age, join_age, wait), for :meth:`repair`.
-        self._before_gap: list[tuple[FloatArray, int, int, int] | None] = [None] * m
+        # At the start of the last gap: (error, missed, age, join_age, wait), for :meth:`repair`.
+        self._before_gap: list[tuple[FloatArray, Missed, int, int, int] | None] = [None] * m
+
+    def _none(self, q: int) -> Missed:
+        b = self.blocks[q]
+        return np.zeros(b.basis.shape[1]), np.zeros(b.states.stop - b.states.start)
 
     def observe(
         self,
@@ -188,48 +293,67 @@ class Recovery:
         joining = available & self.joining
         if not (healthy.any() or joining.any()):
             return
-        nu = np.abs(x_next - (x @ self._a_coast_t + u @ self._b_u_t))
+        correction = x_next - (x @ self._a_coast_t + u @ self._b_u_t)
+        nu = np.abs(correction)
+        nu_basis = np.abs(correction @ self._basis_t)
         dx = np.abs(x_next - x)
         if healthy.all() and not joining.any():  # the common cycle: every block learns
             np.maximum(self.nu_max, nu, out=self.nu_max)
+            np.maximum(self.nu_basis_max, nu_basis, out=self.nu_basis_max)
             np.maximum(self.dx_max, dx, out=self.dx_max)
             return
-        for learn, nu_max, dx_max in (
-            (healthy & ~joining, self.nu_max, self.dx_max),
-            (joining, self.nu_join, self.dx_join),
+        for learn, nu_max, nu_basis_max, dx_max in (
+            (healthy & ~joining, self.nu_max, self.nu_basis_max, self.dx_max),
+            (joining, self.nu_join, self.nu_basis_join, self.dx_join),
         ):
             if learn.any():
                 states = learn[self._block_of_state]
                 np.maximum(nu_max, np.where(states, nu, 0.0), out=nu_max)
                 np.maximum(dx_max, np.where(states, dx, 0.0), out=dx_max)
+                coefficients = learn[self._block_of_coefficient]
+                np.maximum(nu_basis_max, np.where(coefficients, nu_basis, 0.0), out=nu_basis_max)
 
     def start_at_rest(self) -> None:
         """Every position of the gateway's first cycle is exactly 0, as before the plants' first
         step: they start at rest, as the filter does, so the join has no error (the floor only)."""
         self.at_rest[self.joining] = True
 
-    def lost(self, q: int, x: FloatArray, stepped: bool) -> None:
-        """Component ``q`` was unavailable this cycle (``x``: the filter state after it)."""
+    def lost(self, q: int, x: FloatArray, stepped: bool, ecu_stepped: bool = True) -> None:
+        """Component ``q`` was unavailable this cycle (``x``: the filter state after it).
+        ``stepped``: the filter was stepped (coasting); ``ecu_stepped``: when it was not, did the
+        plant step (its ECU answered the SYNC the gateway lost)?"""
         b = self.blocks[q]
         if self.gap[q] == 0:
             self._before_gap[q] = (
                 self.error[q].copy(),
+                self.missed[q],
                 int(self.age[q]),
                 int(self.join_age[q]),
                 int(self.wait[q]),
             )
-            if self.error[q].any():
-                self.error[q] = b.decayed(self.error[q], int(self.age[q]))
+            if self.error[q].any() or self.missed[q][1].any():
+                self.error[q] = b.decayed(self.error[q], int(self.age[q]), self.missed[q])
+                self.missed[q] = self._none(q)
         self.gap[q] += 1
         s = b.states
-        nu_max, dx_max = (
-            (self.nu_join, self.dx_join) if self.joining[q] else (self.nu_max, self.dx_max)
-        )
-        if stepped:
-            e = b.coast @ self.error[q] + nu_max[s]
+        if self.joining[q]:
+            nu_max, nu_basis_max, dx_max = self.nu_join, self.nu_basis_join, self.dx_join
         else:
-            e = self.error[q] + dx_max[s]
-        self.error[q] = np.minimum(e, np.abs(x[s]) + self.x_max[s])
+            nu_max, nu_basis_max, dx_max = self.nu_max, self.nu_basis_max, self.dx_max
+        if stepped:
+            # The error so far goes through the coast; this cycle's correction is missed.
+            e = b.coasted(self.error[q], self.missed[q])
+            missed = nu_basis_max[self._coefficients[q]].copy(), nu_max[s].copy()
+        elif ecu_stepped:
+            e = self.error[q] + b.in_states(self.missed[q]) + dx_max[s]
+            missed = self._none(q)
+        else:
+            return  # neither the filter nor the plant stepped: the error is as it was
+        cap = np.abs(x[s]) + self.x_max[s]
+        whole = e + b.in_states(missed)
+        if np.any(whole > cap):
+            e, missed = np.minimum(whole, cap), self._none(q)
+        self.error[q], self.missed[q] = e, missed
 
     def resume(self, q: int) -> tuple[int, int]:
         """Component ``q`` is back: (gap length, cycles the gap's bound keeps it NOT_READY;
@@ -237,7 +361,7 @@ class Recovery:
         gap = int(self.gap[q])
         self.gap[q] = 0
         self.age[q] = 0
-        self.wait[q] = self.blocks[q].cycles_to_fit(self.error[q])
+        self.wait[q] = self.blocks[q].cycles_to_fit(self.error[q], self.missed[q])
         return gap, int(self.wait[q])
 
     def repair(self, q: int, cycles: int) -> None:
@@ -248,8 +372,9 @@ class Recovery:
         before = self._before_gap[q]
         if before is None:
             return
-        error, age, join_age, wait = before
+        error, missed, age, join_age, wait = before
         self.error[q] = error
+        self.missed[q] = missed
         self.age[q] = age + cycles
         self.join_age[q] = join_age + cycles
         self.wait[q] = wait
@@ -266,29 +391,37 @@ class Recovery:
         """Would :meth:`ready` say True for every component now (none joining, none waiting)?"""
         return not self.joining.any() and bool((self.age >= self.wait).all())
 
+    def _forget(self, q: int) -> None:
+        """The error decayed below 1e-12 of its peak: gone."""
+        if self.age[q] >= self.blocks[q].decay.shape[0]:
+            if self.error[q].any():
+                self.error[q][:] = 0.0
+            if self.missed[q][1].any():
+                self.missed[q] = self._none(q)
+
     def evaluated(self) -> None:
         """:meth:`ready` for every component, when :meth:`evaluating` said so."""
-        for q, b in enumerate(self.blocks):
-            if self.age[q] >= b.decay.shape[0] and self.error[q].any():
-                self.error[q][:] = 0.0  # decayed below 1e-12 of its peak: gone
+        for q in range(len(self.blocks)):
+            self._forget(q)
         self.age += 1
         self.join_age += 1
 
     def ready(self, q: int) -> bool:
         """One more available cycle of ``q``: may it be evaluated in this one?"""
         age, join_age = int(self.age[q]), int(self.join_age[q])
-        self.age[q] += 1
-        self.join_age[q] += 1
         b = self.blocks[q]
         if not self.joining[q]:
-            if age >= b.decay.shape[0] and self.error[q].any():
-                self.error[q][:] = 0.0  # decayed below 1e-12 of its peak: gone
+            self._forget(q)
+            self.age[q] += 1
+            self.join_age[q] += 1
             return bool(age >= self.wait[q])
+        self.age[q] += 1
+        self.join_age[q] += 1
         if join_age < self.floor:
             return False
         # Both transients at once: the join's and any gap's since, within the headroom together.
         join = self.join_error(q)
-        transient = b.transient(join, join_age) + b.transient(self.error[q], age)
+        transient = b.transient(join, join_age) + b.transient(self.error[q], age, self.missed[q])
         if transient > b.headroom:
             return False
         self.joining[q] = False

@@ -19,6 +19,7 @@ import pytest
 
 from gateway.bus.protocol import AgentState, Counter, Counters
 from gateway.fdi.monitor import CycleReport, GatewayMonitor, MonitorConfig
+from gateway.fdi.recovery import Missed
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.agents import FloatArray
 from gateway.model.system import SystemConfig
@@ -208,31 +209,36 @@ def test_a_late_frame_during_the_wait_after_a_gap_keeps_that_wait(
 
 def _coast(
     warm: GatewayMonitor, run: Run, agent: int, gap: int, end: int
-) -> tuple[list[CycleReport], FloatArray, int]:
+) -> tuple[list[CycleReport], FloatArray, Missed, int]:
     """Reports of a copy of ``warm`` whose ``agent`` frames are lost for ``gap`` cycles from
-    START, with the error bound and the wait the recovery gave when they came back."""
+    START, with the error bound (in states, and of the missed correction) and the wait the
+    recovery gave when they came back."""
     m = copy.deepcopy(warm)
     q = m.members.index(agent)
-    at_resume: list[tuple[FloatArray, int]] = []
+    at_resume: list[tuple[FloatArray, Missed, int]] = []
     resume = m.recovery.resume
 
     def spy(component: int) -> tuple[int, int]:
         result = resume(component)
         if component == q:
-            at_resume.append((m.recovery.error[q].copy(), result[1]))
+            coefficients, states = m.recovery.missed[q]
+            missed = coefficients.copy(), states.copy()
+            at_resume.append((m.recovery.error[q].copy(), missed, result[1]))
         return result
 
     m.recovery.resume = spy  # type: ignore[method-assign]
     reports = feed(m, run, range(START, end), {agent: range(START, START + gap)})
-    [(error, wait)] = at_resume
-    return reports, error, wait
+    [(error, missed, wait)] = at_resume
+    return reports, error, missed, wait
 
 
 def test_the_bound_holds_for_the_coasted_filter(
     started: dict[int, GatewayMonitor], run: Run
 ) -> None:
     """The residual of a filter that coasted ``g`` cycles differs from the uninterrupted one's by
-    at most the bound, ``D_q[k] · |e|``, on every cycle after the gap."""
+    at most the bound, ``D_q[k] · |e|`` plus that of the last coasted cycle's missed correction
+    (``min(B_q[k] · |w|, D_q[k] · |nu|)``, ``w`` its coefficients in the block's correction
+    basis), on every cycle after the gap."""
     gateway, agent = 1, 3
     warm = started[gateway]
     q = warm.members.index(agent)
@@ -240,11 +246,15 @@ def test_the_bound_holds_for_the_coasted_filter(
     for gap in (1, 5, 50, 300):
         end = START + gap + 3_000
         ref = {r.cycle: r.residual for r in feed(copy.deepcopy(warm), run, range(START, end))}
-        reports, error, wait = _coast(warm, run, agent, gap, end)
+        reports, error, missed, wait = _coast(warm, run, agent, gap, end)
         back = [r for r in reports if r.cycle >= START + gap]
         diff = np.array([abs(r.residual[q] - ref[r.cycle][q]) for r in back])
-        decay = block.decay[: len(diff)]
-        bound = np.concatenate([decay @ error, np.full(len(diff) - len(decay), 0.0)])
+        n = min(len(diff), block.decay.shape[0])
+        coefficients, states = missed
+        transient = block.decay[:n] @ error + np.minimum(
+            block.basis_decay[:n] @ coefficients, block.decay[:n] @ states
+        )
+        bound = np.concatenate([transient, np.full(len(diff) - n, 0.0)])
         assert np.all(diff <= bound + 1e-12), (gap, float(np.max(diff - bound)))
         # ... and it waits until the bound fits the headroom, no longer.
         assert bound[wait] <= block.headroom and (wait == 0 or bound[wait - 1] > block.headroom)
@@ -291,7 +301,40 @@ def test_the_steady_cycle_path_decides_as_the_general_one(
                 assert np.array_equal(x, y, equal_nan=True), (gateway, ra.cycle)
         # ... and leaves the same state behind (what later gaps are judged with).
         rf, rg = fast.recovery, general.recovery
-        for name in ("x_max", "nu_max", "dx_max", "nu_join", "dx_join", "age", "join_age"):
+        names = ("x_max", "nu_max", "nu_basis_max", "dx_max", "nu_join", "nu_basis_join", "dx_join")
+        for name in (*names, "age", "join_age"):
             assert np.array_equal(getattr(rf, name), getattr(rg, name)), (gateway, name)
         assert all(np.array_equal(e, f) for e, f in zip(rf.error, rg.error, strict=True))
+        for (c, v), (c2, v2) in zip(rf.missed, rg.missed, strict=True):
+            assert np.array_equal(c, c2) and np.array_equal(v, v2), gateway
         assert np.array_equal(fast.filter.x, general.filter.x), gateway
+
+
+def test_a_lost_sync_grows_the_bound_only_when_the_ecus_answered_it(
+    started: dict[int, GatewayMonitor], run: Run
+) -> None:
+    """Every frame of one cycle lost at this gateway. Did the plants step on that SYNC? The
+    ECUs' alive counters tell: advanced by 2 over the two cycles, they answered it (the SYNC
+    was lost at this gateway only), and the filter is a step behind; advanced by 1, they did
+    not (the SYNC was lost for every node, the plants are where the filter is)."""
+    k = START
+    column = {j: c for c, j in enumerate(run.agent_ids)}
+    for gateway, warm in started.items():
+        answered = copy.deepcopy(warm)
+        reports = feed(answered, run, range(k, k + 300), {0: range(k, k + 1)})
+        assert [j for j in answered.members if answered.health[j].skipped != (k, k, 0)] == []
+        assert any(AgentState.NOT_READY in r.states for r in reports), gateway
+        # Not answered: the ECUs skip cycle k, so from k + 1 on they are one step behind the
+        # FCC's counter (alive) and their plant (positions): the simulated run shifted by one.
+        unanswered = copy.deepcopy(warm)
+        reports = []
+        for c in range(k + 1, k + 300):
+            counter = COUNTERS.cycle.wrap(c)
+            commands = {j: float(run.u[c - 1, column[j]]) for j in column}
+            reports += unanswered.on_command(counter, COUNTERS.alive.wrap(c), commands, c * 1e-3)
+            for j in unanswered.members:
+                y, alive = float(run.y[c - 1, column[j]]), COUNTERS.alive.wrap(c - 1)
+                reports += unanswered.on_position(j, counter, alive, y, c * 1e-3)
+        assert [j for j in unanswered.members if unanswered.health[j].skipped != (k, k, 1)] == []
+        not_ok = [r.cycle for r in reports if any(s is not AgentState.OK for s in r.states)]
+        assert not_ok == [k], gateway

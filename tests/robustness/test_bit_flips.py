@@ -16,14 +16,17 @@ count (a FAULT on an agent before its fault's onset) and the detection delays (f
 the first FAULT about that agent in a GW_Status frame of each gateway that monitors it) over
 the paper demo's 44 s with its three faults (``scenario_demo.yaml``), p50/p95/max. Required: 0
 false FAULT at every rate; at 1 %, over three seeds, every fault detected by every gateway that
-monitors it. The issue's p95 <= 100 ms at 1 % is not met today (the steps' p95 was 475 ms on
-2026-12-20): it is not asserted; the figures are printed for every rate and the README's
-Reliability section states the gap.
+monitors it, and the steps' delay p95 <= 100 ms (the delays are in simulated cycles: the same
+on any machine). The issue's p95 <= 100 ms at 1 % holds for the steps (11 ms since
+2026-12-22; 475 ms before) but not for the ramp (582 ms; 173-198 ms on a clean bus, where it
+crosses its threshold late): that is not asserted; the figures are printed for every rate and
+the README's Reliability section states the gap.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import can
 import numpy as np
@@ -210,3 +213,55 @@ def test_at_1_percent_every_paper_fault_is_detected_by_every_gateway_monitoring_
     outcomes: dict[float, Outcome],
 ) -> None:
     assert not outcomes[0.01].missed, outcomes[0.01].line()
+
+
+def test_at_1_percent_the_steps_are_detected_within_100_ms_p95(
+    outcomes: dict[float, Outcome],
+) -> None:
+    steps = outcomes[0.01].delays["step"]
+    assert len(steps) == 18 and np.percentile(steps, 95) <= 100.0, outcomes[0.01].line()
+
+
+def _cycles_in(history: list[tuple[int, str]], state: str, start: int, end: int) -> int:
+    """Cycles of ``start <= k < end`` in ``state``: status frames come on every change (and
+    every 10th cycle), so a state holds from its frame to the next."""
+    total = 0
+    for (k, s), (k_next, _) in itertools.pairwise(history):
+        if s == state:
+            total += max(0, min(k_next, end) - max(k, start))
+    return total
+
+
+def test_a_sync_lost_for_every_node_costs_its_cycle_only(
+    system: SystemConfig, designs: dict[int, FilterDesign], thresholds: Thresholds
+) -> None:
+    """A corrupted SYNC is lost for every node: no ECU steps on it or answers it (their alive
+    counters say so), and no gateway steps its filter, so nothing is behind. Each such cycle is
+    DATA_INVALID and the next one evaluated again. The bound used to assume the plants had
+    stepped without the filter: after each lost SYNC it kept the EHA block NOT_READY for tens
+    of cycles, which at 1 % bit flips was most of the time and delayed detections by up to
+    0.5 s for a step, 4 s for a ramp."""
+    T = system.frame_period
+    scenario = load_scenario(preset_path(DEMO_SCENARIO))
+    scenario = dataclasses.replace(scenario, faults=(), duration=8.0)
+    first, last, every = 3_000, 7_000, 97
+    rule = BusFaultRule(
+        kind="corrupt_crc", frame="FCC_Command", from_cycle=first, until_cycle=last, every=every
+    )
+    injector: FaultInjector[object] = FaultInjector([rule], editor=CODEC)
+    tap = StatusTap()
+    run = build_rig(system, designs, thresholds, scenario, injector=injector, listeners=[tap])  # type: ignore[arg-type]
+    run.rig.run(round(scenario.duration / T))
+    lost = len(range(first, last, every))
+    assert injector.counts[0].applied == lost
+    for gateway, design in designs.items():
+        health = run.gateways[gateway].monitor.health
+        assert health[0].invalid == lost, gateway
+        for agent in design.members:
+            history = tap.states(gateway, agent)
+            assert _cycles_in(history, "DATA_INVALID", first, last) == lost, (gateway, agent)
+            assert _cycles_in(history, "NOT_READY", first, last + 1_000) == 0, (gateway, agent)
+            assert _cycles_in(history, "FAULT", 0, last + 1_000) == 0, (gateway, agent)
+            assert health[agent].counter_jumps == 0, (gateway, agent)
+    for g in run.gateways.values():
+        g.close()
