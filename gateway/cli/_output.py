@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import TextIO
 
 import numpy as np
@@ -15,7 +16,7 @@ from gateway.runtime.node import StatusObserver
 from gateway.runtime.rig import bus_outcomes
 from gateway.sim.bus_faults import BusFaultRule, RuleCounts
 from gateway.sim.outcome import Outcome
-from gateway.sim.scenario import Signals
+from gateway.sim.scenario import Scenario, Signals
 from gateway.workflows import Reporter
 
 # --- progress ----------------------------------------------------------------------------------
@@ -70,6 +71,18 @@ def _note(text: str) -> None:
 
 REPORTER = Reporter(progress=ProgressLine, note=_note)
 """What the use cases (:mod:`gateway.workflows`) report goes to stderr: progress and notes."""
+
+
+def note_bus_faults_not_applied(node: str, scenario: Scenario, path: Path | None) -> None:
+    """A node on a real bus cannot apply a scenario's ``bus_faults:`` (they act on the bus,
+    between the nodes): say so, and what applies them, instead of ignoring them silently."""
+    if scenario.bus_faults:
+        where = path or "the scenario"
+        _note(
+            f"{node}: note: {where} has {len(scenario.bus_faults)} bus_faults rules; a node does"
+            f" not apply them (they act on the bus): run hil-fdi inject --faults {where} on the"
+            " bus, or hil-fdi demo on the embedded bus"
+        )
 
 
 # --- tables ------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from gateway.cli._options import (
     open_log_and_bus,
     serve,
 )
+from gateway.cli._output import note_bus_faults_not_applied
 from gateway.errors import ConfigError
 from gateway.store.config import load_system
 from gateway.workflows import hil_codec, hil_scenario
@@ -35,7 +36,8 @@ def _do_ecu(args: argparse.Namespace) -> int:
             f"--agent: expected distinct agents of {list(system.agent_ids)}, got {agents}"
         )
     codec = hil_codec(system)
-    _, signals = hil_scenario(system, args.scenario)
+    scenario, signals = hil_scenario(system, args.scenario)
+    note_bus_faults_not_applied("ecu", scenario, args.scenario)
     resume: dict[int, np.ndarray | None] = dict.fromkeys(agents)
     if args.resume:
         # The commands as the bus carries them (13-bit), exactly what the running ECU applied.

@@ -21,7 +21,7 @@ from gateway.cli._options import (
     number_in,
     open_log_and_bus,
 )
-from gateway.cli._output import ProgressLine
+from gateway.cli._output import ProgressLine, note_bus_faults_not_applied
 from gateway.runtime.node import FccSchedule, Shutdown, run_fcc
 from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.store.config import load_system
@@ -35,7 +35,8 @@ if TYPE_CHECKING:
 def _do_fcc(args: argparse.Namespace) -> int:
     system = load_system(args.config)
     codec = hil_codec(system)
-    _, signals = hil_scenario(system, args.scenario)
+    scenario, signals = hil_scenario(system, args.scenario)
+    note_bus_faults_not_applied("fcc", scenario, args.scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     cycles = args.cycles or signals.cycles
     log, bus = open_log_and_bus(args)

@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
+import can
 import pytest
 
+from gateway.bus.codec import FrameCodec
 from gateway.cli import main
 
 
@@ -267,3 +270,30 @@ def test_nodes_refuse_bad_options_with_what_was_expected(
         code = exc.code  # type: ignore[assignment]
     assert code == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("node", [["fcc"], ["ecu", "--agent", "2", "--idle-timeout", "0.2"]])
+def test_a_node_says_it_does_not_apply_a_scenarios_bus_faults(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], node: list[str]
+) -> None:
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(
+        "name: faulty bus\nduration: 0.01\nseed: 3\nfaults: []\n"
+        "bus_faults:\n  - {kind: drop, frame: ECU_Position_2, every: 3}\n"
+    )
+    channel = f"bus-faults-{node[0]}"
+    # An ECU waits for the loop to start as long as it likes: one SYNC, then it idles out.
+    sync = FrameCodec().encode_command(0, 0, {1: 0.0, 2: 0.0, 3: 0.0}).message
+    with can.Bus(interface="virtual", channel=channel) as fcc:
+        timer = threading.Timer(0.5, fcc.send, [sync])
+        timer.start()
+        try:
+            code = main([*node, "--interface", "virtual", "--channel", channel, "--scenario",
+                         str(scenario)])  # fmt: skip
+        finally:
+            timer.cancel()
+            timer.join()
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert f"{node[0]}: note: {scenario} has 1 bus_faults rules; a node does not apply" in err
+    assert f"hil-fdi inject --faults {scenario}" in err
