@@ -10,7 +10,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from gateway.cli._options import add_config_argument
+from gateway.cli._options import add_config_argument, int_in, number_in
 from gateway.cli._output import REPORTER, table
 from gateway.runtime.soak import SoakBlock, soak
 from gateway.store.config import load_scenario, load_system
@@ -31,7 +31,8 @@ def _do_soak(args: argparse.Namespace) -> int:
     print(
         f"soak: {args.hours:g} simulated h = {cycles:,} cycles at {period * 1e3:g} ms, blocks of"
         f" {args.block_minutes:g} min (fresh nodes, seeds {args.seed}, {args.seed + 1}, ...),"
-        " FCC + 3 ECUs + 3 gateways in one thread, fault-free",
+        " FCC + 3 ECUs + 3 gateways in one thread, fault-free"
+        + (f", {args.jobs} blocks at once" if args.jobs > 1 else ""),
         flush=True,
     )
     total_cpu = 0.0
@@ -57,6 +58,7 @@ def _do_soak(args: argparse.Namespace) -> int:
         block_cycles=block_cycles,
         seed=args.seed,
         on_block=on_block,
+        jobs=args.jobs,
     )
     rows: list[list[object]] = [
         ["cycles", f"{summary.cycles:,}"],
@@ -82,12 +84,21 @@ def add_subparser(subparsers: Subparsers) -> None:
         " GW_Status frame (exit status 1 if any).",
     )
     add_config_argument(p)
-    p.add_argument("--hours", type=float, default=1.0, help="simulated hours (default 1)")
+    p.add_argument(
+        "--hours", type=number_in(0.0, above=True), default=1.0, help="simulated hours (default 1)"
+    )
     p.add_argument(
         "--block-minutes",
-        type=float,
+        type=number_in(0.0, above=True),
         default=10.0,
         help="simulated minutes per block of fresh nodes and seed (default 10)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the first block (default 0)")
+    p.add_argument(
+        "--jobs",
+        type=int_in(1),
+        default=1,
+        help="blocks run at once, each in its own process (default 1; up to the number of"
+        " cores: the blocks are independent, so N jobs take about 1/N of the wall time)",
+    )
     p.set_defaults(func=_do_soak)

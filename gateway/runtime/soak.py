@@ -16,18 +16,19 @@ with fresh seeds, and counts every FAULT any gateway put in a GW_Status frame.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import multiprocessing
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import can
+import cantools
 
-from gateway.bus.codec import FrameCodec
-from gateway.bus.frames import StatusFrame
+from gateway.bus.codec import FrameCodec, default_dbc_path
 from gateway.bus.protocol import AgentState
-from gateway.errors import FrameError
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import GatewayGroup, GatewayNode, message_of
@@ -195,31 +196,43 @@ def build_rig(
 
 
 class FaultCounter:
-    """A node that decodes every GW_Status frame and counts the FAULT verdicts in them."""
+    """A node that decodes every GW_Status frame with cantools, from the DBC (not with the
+    codec the gateways encode with), and counts the FAULT verdicts in them."""
 
     def __init__(self, codec: FrameCodec) -> None:
-        self.codec = codec
-        self._ids = frozenset(codec.frame_id("status", j) for j in codec.agents)
+        db = cantools.database.load_file(
+            str(default_dbc_path()), database_format="dbc", strict=True
+        )
+        assert isinstance(db, cantools.database.can.Database)
+        self._messages: dict[int, tuple[int, cantools.database.can.Message, list[Any]]] = {}
+        for j in codec.agents:
+            message = db.get_message_by_frame_id(codec.frame_id("status", j))
+            states = [sig for sig in message.signals if sig.name.startswith("State_A")]
+            self._messages[message.frame_id] = (j, message, states)
         self.status_frames = 0
         self.faults = 0  # (frame, agent) pairs reported FAULT
         self.undecodable = 0
         self.first: list[tuple[int, int, int]] = []  # (gateway, agent, cycle counter), up to 20
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
-        if msg.arbitration_id not in self._ids:
+        entry = self._messages.get(msg.arbitration_id)
+        if entry is None:
             return []
+        gateway, message, states = entry
         try:
-            frame = self.codec.decode(msg)
-        except FrameError:
+            signals = message.decode(bytes(msg.data), decode_choices=True)
+        except (cantools.database.DecodeError, ValueError, KeyError):
             self.undecodable += 1
             return []
-        if isinstance(frame, StatusFrame):
-            self.status_frames += 1
-            for agent, state in frame.states.items():
-                if state is AgentState.FAULT:
-                    self.faults += 1
-                    if len(self.first) < 20:
-                        self.first.append((frame.agent, agent, frame.cycle))
+        assert isinstance(signals, dict)
+        self.status_frames += 1
+        for signal in states:
+            if str(signals[signal.name]) == AgentState.FAULT.name:
+                self.faults += 1
+                if len(self.first) < 20:
+                    agent = int(signal.name.removeprefix("State_A"))
+                    cycle = signals["Cycle"]
+                    self.first.append((gateway, agent, cycle if isinstance(cycle, int) else -1))
         return []
 
 
@@ -275,6 +288,53 @@ def fault_free(scenario: Scenario, duration: float, seed: int) -> Scenario:
     return dataclasses.replace(scenario, duration=duration, seed=seed, faults=(), bus_faults=())
 
 
+def _block(
+    system: SystemConfig,
+    designs: Mapping[int, FilterDesign],
+    thresholds: Thresholds,
+    scenario: Scenario,
+    index: int,
+    cycles: int,
+    seed: int,
+    listeners: Sequence[Node] = (),
+    on_cycles: Callable[[int], None] | None = None,
+    chunk: int = 60_000,
+) -> SoakBlock:
+    """Block ``index`` of a soak: a fresh rig playing ``scenario`` fault-free for ``cycles``
+    with ``seed``; ``on_cycles(n)`` after each ``chunk`` of cycles run (and the rest)."""
+    codec = FrameCodec(agents=system.agent_ids)
+    counter = FaultCounter(codec)
+    run = build_rig(
+        system,
+        designs,
+        thresholds,
+        fault_free(scenario, cycles * system.frame_period, seed),
+        codec=codec,
+        listeners=[counter, *listeners],
+    )
+    cpu = time.process_time()
+    left = cycles
+    while left:
+        step = min(chunk, left)
+        run.rig.run(step)
+        left -= step
+        if on_cycles is not None:
+            on_cycles(step)
+    block = SoakBlock(
+        index,
+        seed,
+        cycles,
+        sum(g.monitor.processed for g in run.gateways.values()),
+        counter.status_frames,
+        counter.faults,
+        sum(sum(g.counters.bad.values()) for g in run.gateways.values()) + counter.undecodable,
+        time.process_time() - cpu,
+    )
+    for g in run.gateways.values():
+        g.close()
+    return block
+
+
 def soak(
     system: SystemConfig,
     designs: Mapping[int, FilterDesign],
@@ -288,54 +348,54 @@ def soak(
     chunk: int = 60_000,
     on_chunk: Callable[[int, int], None] | None = None,
     listeners: Sequence[Node] = (),
+    jobs: int = 1,
 ) -> SoakSummary:
     """The fault-free gateway path for ``cycles`` cycles: blocks of ``block_cycles`` (the last
     one shorter), each a fresh run of FCC, ECUs and gateways playing ``scenario`` without
     faults with its own seed (``seed + block index``), so each block also soaks a start-up.
 
-    ``on_block`` is given each finished block; ``on_chunk(done, cycles)`` is called every
-    ``chunk`` cycles of the whole soak (progress); ``listeners`` are on the bus of every
-    block (status taps).
+    ``on_block`` is given each finished block, in block order; ``on_chunk(done, cycles)`` is
+    called every ``chunk`` cycles of the whole soak (progress); ``listeners`` are on the bus
+    of every block (status taps). ``jobs > 1`` runs that many blocks at once, each in its own
+    process (the blocks are independent: the same blocks, the same figures but CPU time);
+    then there is no ``on_chunk`` and no ``listeners`` (they would be in another process).
     """
-    codec = FrameCodec(agents=system.agent_ids)
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ValueError(f"jobs: expected an integer >= 1, got {jobs!r}")
+    if jobs > 1 and (listeners or on_chunk is not None):
+        raise ValueError("jobs > 1: listeners and on_chunk run in this process only; use jobs=1")
+    sizes = [min(block_cycles, cycles - start) for start in range(0, cycles, block_cycles)]
     blocks: list[SoakBlock] = []
-    done = 0
-    index = 0
-    while done < cycles:
-        n = min(block_cycles, cycles - done)
-        block_seed = seed + index
-        counter = FaultCounter(codec)
-        run = build_rig(
-            system,
-            designs,
-            thresholds,
-            fault_free(scenario, n * system.frame_period, block_seed),
-            codec=codec,
-            listeners=[counter, *listeners],
-        )
-        cpu = time.process_time()
-        left = n
-        while left:
-            step = min(chunk - done % chunk, left)
-            run.rig.run(step)
-            left -= step
-            done += step
-            if on_chunk is not None and done % chunk == 0:
+    if jobs == 1:
+        done = 0
+
+        def progress(n: int) -> None:
+            nonlocal done
+            before, done = done, done + n
+            if on_chunk is not None and done // chunk > before // chunk:
                 on_chunk(done, cycles)
-        block = SoakBlock(
-            index,
-            block_seed,
-            n,
-            sum(g.monitor.processed for g in run.gateways.values()),
-            counter.status_frames,
-            counter.faults,
-            sum(sum(g.counters.bad.values()) for g in run.gateways.values()),
-            time.process_time() - cpu,
-        )
-        for g in run.gateways.values():
-            g.close()
-        blocks.append(block)
-        if on_block is not None:
-            on_block(block)
-        index += 1
+
+        for index, n in enumerate(sizes):
+            block = _block(
+                system, designs, thresholds, scenario, index, n, seed + index,
+                listeners, progress, chunk,
+            )  # fmt: skip
+            blocks.append(block)
+            if on_block is not None:
+                on_block(block)
+        return SoakSummary(tuple(blocks), system.frame_period)
+    # Forked workers start at once with the design already loaded, and leave no helper process
+    # behind (spawn's resource tracker outlives the pool); spawn where there is no fork.
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=context) as pool:
+        futures = [
+            pool.submit(_block, system, designs, thresholds, scenario, index, n, seed + index)
+            for index, n in enumerate(sizes)
+        ]
+        for future in futures:  # in block order, each as soon as it and those before are done
+            block = future.result()
+            blocks.append(block)
+            if on_block is not None:
+                on_block(block)
     return SoakSummary(tuple(blocks), system.frame_period)

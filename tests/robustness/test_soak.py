@@ -1,65 +1,79 @@
 """The soak of the gateway path in CI: FCC, three ECUs and three gateways, fault-free, with 0
-false FAULT in the GW_Status frames.
+false FAULT in the GW_Status frames, for one simulated hour.
 
-CI soaks :data:`CYCLES` cycles = 10 simulated minutes, not the 1 simulated hour the issue
-asks: the rig runs about 2,200 cycles per CPU second on this 2-core machine (README,
-"Reliability"), so 10 min is ~5 min of CPU and the hour would be ~30 min. The hour and the
-100 h are ``scripts/soak --hours N`` (``hil-fdi soak``, the same :func:`soak`). Figures
-(printed): cycles, decided cycles, GW_Status frames, FAULT verdicts counted by the project's
-codec and by cantools (independently), CPU time and cycles per CPU second.
+The hour is six blocks of 10 simulated minutes (fresh nodes, seeds 500..505, so it also soaks
+six start-ups), run two at a time in two processes (``soak(jobs=2)``): the rig runs about
+2,000 cycles per CPU second, so the hour is ~30 min of CPU and ~15 min on this 2-core
+machine. The 100 h are ``scripts/soak --hours 100 --jobs N`` (``hil-fdi soak``, the same
+:func:`soak`). The FAULT verdicts are counted by :class:`FaultCounter`, which decodes the
+GW_Status frames with cantools from the DBC, not with the codec the gateways encode with.
+Figures (printed): cycles, decided cycles, GW_Status frames, FAULT verdicts, CPU time and
+cycles per CPU second.
 """
 
 from __future__ import annotations
 
-import can
-from runtime.status_tap import STATE, StatusTap
+import dataclasses
 
+from gateway.bus.codec import FrameCodec
+from gateway.bus.protocol import AgentState
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
-from gateway.runtime.soak import soak
+from gateway.runtime.soak import FaultCounter, soak
 from gateway.store.config import load_scenario
 from gateway.synthesis.design import FilterDesign
 
-CYCLES = 600_000
+HOUR = 3_600_000  # cycles at the 1 ms preset
+BLOCK = 600_000  # 10 simulated minutes
 
 
-class CantoolsFaults:
-    """Counts GW_Status frames and FAULT verdicts, decoded with cantools from the DBC."""
-
-    def __init__(self) -> None:
-        db = StatusTap().db
-        self.messages = {m.frame_id: m for m in db.messages if m.name.startswith("GW_Status_")}
-        self.frames = 0
-        self.faults = 0
-
-    def on_message(self, msg: can.Message) -> list[can.Message]:
-        message = self.messages.get(msg.arbitration_id)
-        if message is not None:
-            self.frames += 1
-            signals = message.decode(msg.data, decode_choices=False)
-            self.faults += sum(
-                STATE.get(int(v)) == "FAULT" for k, v in signals.items() if k.startswith("State_A")
-            )
-        return []
+def test_the_fault_counter_counts_every_fault_in_a_status_frame() -> None:
+    codec = FrameCodec()
+    counter = FaultCounter(codec)
+    states = {1: AgentState.FAULT, 2: AgentState.OK, 3: AgentState.FAULT}
+    counter.on_message(codec.encode_status(2, 77, 0, states).message)
+    counter.on_message(codec.encode_status(1, 78, 0, {j: AgentState.OK for j in states}).message)
+    assert (counter.status_frames, counter.faults) == (2, 2)
+    assert counter.first == [(2, 1, 77), (2, 3, 77)]
 
 
-def test_ten_simulated_minutes_of_the_gateway_path_raise_no_fault(
+def test_blocks_run_in_parallel_are_the_blocks_run_in_turn(
     system: SystemConfig, designs: dict[int, FilterDesign], thresholds: Thresholds
 ) -> None:
-    tap = CantoolsFaults()
-    summary = soak(system, designs, thresholds, load_scenario(), CYCLES, seed=500, listeners=[tap])
+    scenario = load_scenario()
+    one = soak(system, designs, thresholds, scenario, 5_000, block_cycles=2_000, seed=7)
+    two = soak(system, designs, thresholds, scenario, 5_000, block_cycles=2_000, seed=7, jobs=2)
+    assert [b.cycles for b in one.blocks] == [2_000, 2_000, 1_000]
+
+    def same(summary: object) -> list[object]:
+        return [dataclasses.replace(b, cpu_seconds=0.0) for b in summary.blocks]  # type: ignore[attr-defined]
+
+    assert same(one) == same(two)
+
+
+def test_one_simulated_hour_of_the_gateway_path_raises_no_fault(
+    system: SystemConfig, designs: dict[int, FilterDesign], thresholds: Thresholds
+) -> None:
+    summary = soak(
+        system, designs, thresholds, load_scenario(), HOUR, block_cycles=BLOCK, seed=500, jobs=2
+    )
     processed = sum(b.processed for b in summary.blocks)
     status = sum(b.status_frames for b in summary.blocks)
+    for b in summary.blocks:
+        print(
+            f"\nblock {b.index} (seed {b.seed}): {b.cycles:,} cycles, {b.processed:,} decided,"
+            f" {b.status_frames:,} GW_Status, FAULT {b.faults}, bad frames {b.bad_frames},"
+            f" CPU {b.cpu_seconds:.1f} s"
+        )
     print(
-        f"\nsoak: {summary.cycles:,} cycles = {summary.simulated_hours * 60:.1f} simulated min,"
-        f" {processed:,} gateway cycles decided, {status:,} GW_Status frames"
-        f" ({tap.frames:,} by cantools), FAULT {summary.faults} (cantools {tap.faults}),"
-        f" bad frames {summary.bad_frames}, CPU {summary.cpu_seconds:.1f} s,"
-        f" {summary.cycles_per_cpu_second:,.0f} cycles per CPU second"
+        f"soak: {summary.cycles:,} cycles = {summary.simulated_hours:.2f} simulated h,"
+        f" {processed:,} gateway cycles decided, {status:,} GW_Status frames,"
+        f" FAULT {summary.faults}, bad frames {summary.bad_frames},"
+        f" CPU {summary.cpu_seconds:.1f} s, {summary.cycles_per_cpu_second:,.0f} cycles per CPU"
+        " second"
     )
-    assert summary.cycles == CYCLES
-    assert processed == 3 * CYCLES
-    assert tap.frames == status and status >= 3 * CYCLES // 10
+    assert summary.cycles == HOUR and len(summary.blocks) == HOUR // BLOCK
+    assert processed == 3 * HOUR
+    assert status >= 3 * HOUR // 10
     assert summary.faults == 0
-    assert tap.faults == 0
     assert summary.bad_frames == 0
