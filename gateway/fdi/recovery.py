@@ -59,6 +59,7 @@ from gateway.synthesis.design import FilterDesign
 
 HORIZON = 20_000  # cycles: a block not within its headroom by then is evaluated anyway
 MIN_HEADROOM = 0.1  # of the half band, when the calibration left (almost) no margin
+FIT_CHUNK = 64  # rows of the bound read at first when searching for the end of a wait
 POWERS = 256  # |A_q^k| kept for k below this (a gap after an older error decays it slowly)
 JOIN_FACTOR = 2.0  # the unknown state at a join: at most this times the largest |x| seen
 
@@ -92,18 +93,26 @@ class BlockBound:
 
     def cycles_to_fit(self, error: FloatArray, missed: Missed | None = None, since: int = 0) -> int:
         """Cycles after ``since`` until the transient of ``error`` (elementwise, in states) and
-        of the correction ``missed`` fits the headroom."""
+        of the correction ``missed`` fits the headroom.
+
+        The bound is a tail maximum, so it never grows with ``k``: the search reads the rows a
+        chunk at a time and stops at the first that fits (most waits are a few cycles, and the
+        horizon of the EHA block is thousands of rows, read on every resume)."""
         horizon = self.decay.shape[0]
-        if since >= horizon:
-            return 0
-        transient = self.decay[since:] @ error
-        if missed is not None:
-            coefficients, states = missed
-            transient += np.minimum(
-                self.basis_decay[since:] @ coefficients, self.decay[since:] @ states
-            )
-        fits = np.flatnonzero(transient <= self.headroom)
-        return int(fits[0]) if fits.size else horizon - since
+        start, size = since, FIT_CHUNK
+        while start < horizon:
+            rows = slice(start, min(start + size, horizon))
+            transient = self.decay[rows] @ error
+            if missed is not None:
+                coefficients, states = missed
+                transient += np.minimum(
+                    self.basis_decay[rows] @ coefficients, self.decay[rows] @ states
+                )
+            fits = np.flatnonzero(transient <= self.headroom)
+            if fits.size:
+                return start - since + int(fits[0])
+            start, size = rows.stop, 2 * size
+        return max(horizon - since, 0)
 
     def transient(self, error: FloatArray, cycles: int, missed: Missed | None = None) -> float:
         """Bound of the residual transient of ``error`` (and ``missed``) from ``cycles`` on
