@@ -277,6 +277,7 @@ class Recovery:
         self.at_rest = np.zeros(m, dtype=bool)  # joined at the loop's start: no join error
         self.join_age = np.zeros(m, dtype=np.int64)  # available cycles since the start
         self.age = np.zeros(m, dtype=np.int64)  # available cycles since the last gap
+        self._horizons = np.array([b.decay.shape[0] for b in self.blocks], dtype=np.int64)
         self.wait = np.zeros(m, dtype=np.int64)  # after that gap: cycles NOT_READY (the bound)
         self.gap = np.zeros(m, dtype=np.int64)  # consecutive unavailable cycles
         # At the start of the last gap: (error, missed, age, join_age, wait), for :meth:`repair`.
@@ -409,9 +410,11 @@ class Recovery:
                 self.missed[q] = self._none(q)
 
     def evaluated(self) -> None:
-        """:meth:`ready` for every component, when :meth:`evaluating` said so."""
-        for q in range(len(self.blocks)):
-            self._forget(q)
+        """:meth:`ready` for every component, when :meth:`evaluating` said so (every cycle of a
+        steady run: one comparison unless some error has outlived its horizon)."""
+        if (self.age >= self._horizons).any():
+            for q in range(len(self.blocks)):
+                self._forget(q)
         self.age += 1
         self.join_age += 1
 
