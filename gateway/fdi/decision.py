@@ -99,7 +99,8 @@ class FaultConfirmation:
     * ``confirmed``: set when the decision fails (its k-of-n persistence is the maturation),
       and kept for ``heal_cycles`` evaluated cycles without a failure after the last one
       (bit 3, *confirmedDTC*, with the healing counter ``passed``): healed on the next. A
-      cycle that is not evaluated (the source lost, or not ready) neither fails nor heals.
+      cycle that is not evaluated (the source lost, or not ready) neither fails nor heals;
+      one judged against widened thresholds while a recovery bound holds may fail, not heal.
 
     ``heal_cycles = 0`` reports the per-cycle decision itself.
     """
@@ -118,10 +119,17 @@ class FaultConfirmation:
         self.passed = np.zeros(components, dtype=np.int64)  # evaluated cycles since a failure
         self._any_confirmed = False
 
-    def step(self, failed: NDArray[np.bool_], evaluated: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    def step(
+        self,
+        failed: NDArray[np.bool_],
+        evaluated: NDArray[np.bool_],
+        widened: NDArray[np.bool_] | None = None,
+    ) -> NDArray[np.bool_]:
         """One cycle: ``failed`` (the decision, for evaluated components) and ``evaluated``;
-        returns the confirmed state."""
-        fail = failed & evaluated
+        returns the confirmed state. ``widened``: components judged against thresholds widened
+        by a recovery bound (:meth:`gateway.fdi.recovery.Recovery.widening`) instead: a failure
+        there counts, a pass does not heal (it is weaker evidence than a pass in the band)."""
+        fail = failed & (evaluated if widened is None else evaluated | widened)
         self.test_failed = fail
         if not self._any_confirmed and not fail.any():  # the common cycle: nothing to keep
             self.passed += evaluated

@@ -16,8 +16,12 @@ coast on the model (:class:`gateway.fdi.filter.ResidualFilter`) and their agents
 ``COMM_LOST`` (``DATA_INVALID`` for a bad frame), never ``FAULT``. When a source is back, its
 blocks are ``NOT_READY`` for as many cycles as the bound of their coasted error needs
 (:mod:`gateway.fdi.recovery`): none after one lost cycle, a few hundred after a long gap or a
-join mid-run. A source is needed by a block when it is the block's agent, the gateway's own
-agent (every ``z_ij = y_i - y_j`` needs ``y_i``) or the command (which is the cycle itself).
+join mid-run. While a block waits after coasted cycles (its frames lost or bad while the SYNCs
+came) it is judged on its thresholds widened by what the bound exceeds the headroom by
+(:meth:`gateway.fdi.recovery.Recovery.widening`): beyond them, with the persistence, it is
+``FAULT``; within them it stays ``NOT_READY``. A source is needed by a block when it is the
+block's agent, the gateway's own agent (every ``z_ij = y_i - y_j`` needs ``y_i``) or the
+command (which is the cycle itself).
 
 The cycle counter on the bus has 12 bits: a gateway that receives nothing for 4,096 cycles or
 more (its receive buffer overflowed, it was stopped) cannot tell from the counter how often it
@@ -515,6 +519,7 @@ class GatewayMonitor:
         self._history.pop(cycle - LATE_HISTORY, None)
         states: list[AgentState] = []
         exceed = np.zeros(m, dtype=bool)
+        widened = np.zeros(m, dtype=bool)  # NOT_READY, judged against widened thresholds
         for q, j in enumerate(self.members):
             if not available[q]:
                 if self._was_available[q]:
@@ -544,17 +549,22 @@ class GatewayMonitor:
             self._was_available[q] = True
             if not self.recovery.ready(q):
                 states.append(AgentState.NOT_READY)
+                widen = self.recovery.widening(q)
+                if widen < math.inf:
+                    widened[q] = True
+                    exceed[q] = bool(r[q] > self.upper[q] + widen or r[q] < self.lower[q] - widen)
                 continue
             exceed[q] = bool(r[q] > self.upper[q] or r[q] < self.lower[q])
             states.append(AgentState.OK)
         evaluated = np.array([s is AgentState.OK for s in states])
-        alarm = self.latch.step(exceed & evaluated)
+        judged = evaluated | widened
+        alarm = self.latch.step(exceed & judged)
         if u is not None:
             self.recovery.observe(x, x_next, u[0], evaluated & ~exceed & ~alarm, available)
-        alarm &= evaluated
-        confirmed = self.confirmation.step(alarm, evaluated)
+        alarm &= judged
+        confirmed = self.confirmation.step(alarm, evaluated, widened)
         states = [
-            AgentState.FAULT if (evaluated[q] and confirmed[q]) else s for q, s in enumerate(states)
+            AgentState.FAULT if (judged[q] and confirmed[q]) else s for q, s in enumerate(states)
         ]
         return self._report(cycle, p.timestamp, positions, z, r, states, events, alarm)
 

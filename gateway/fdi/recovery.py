@@ -33,9 +33,13 @@ The bound, per block ``q`` with states ``s``, elementwise absolute values ``|.|`
   ``|x|`` seen (the true state is of that size).
 
 After a gap the block is ``NOT_READY`` for the first ``k`` at which the transient bound of
-``e`` and of the missed correction fits the headroom:
-0 cycles for a one-cycle gap of the paper design (a late or bad frame costs its cycle), about
-300 after 200 cycles, about 500 at most (the EHA block, pole 0.987). A gateway that starts or
+``e`` and of the missed correction fits the headroom. When the bound grew by coasted cycles
+alone (:meth:`Recovery.widening`), the block is judged meanwhile on thresholds widened by what
+the bound exceeds the headroom by: a residual beyond them is a fault (``FAULT`` with the
+persistence), so a run of bad frames delays a detection by the widening, not by the wait.
+The wait is 0 cycles for a one-cycle gap of the paper design (a late or bad frame costs its
+cycle), about 300 after 200 cycles, about 500 at most (the EHA block, pole 0.987). A gateway
+that starts or
 joins mid-run does not know the plant's state: its error is ``x*`` itself, bounded by twice the
 largest ``|x|`` seen so far (the filter converges onto ``x*``), and it waits at least
 ``warmup_cycles`` (the configured floor) and until that bound fits the headroom. A gateway
@@ -280,6 +284,12 @@ class Recovery:
         self._horizons = np.array([b.decay.shape[0] for b in self.blocks], dtype=np.int64)
         self.wait = np.zeros(m, dtype=np.int64)  # after that gap: cycles NOT_READY (the bound)
         self.gap = np.zeros(m, dtype=np.int64)  # consecutive unavailable cycles
+        # Since the block was last evaluated, its bound grew by coasted cycles only
+        # (corrections the block's own evaluated cycles measured, capped by the state's size),
+        # not by a step the filter missed (dx_max): a guess that holds with the decay's margin
+        # at the end of a wait, not at its start (see :meth:`widening`).
+        self.coasted_only = np.ones(m, dtype=bool)
+        self._guessed = False  # some block's coasted_only is False
         # At the start of the last gap: (error, missed, age, join_age, wait), for :meth:`repair`.
         self._before_gap: list[tuple[FloatArray, Missed, int, int, int] | None] = [None] * m
 
@@ -357,6 +367,7 @@ class Recovery:
         elif ecu_stepped:
             e = self.error[q] + b.in_states(self.missed[q]) + dx_max[s]
             missed = self._none(q)
+            self.coasted_only[q], self._guessed = False, True
         else:
             return  # neither the filter nor the plant stepped: the error is as it was
         cap = np.abs(x[s]) + self.x_max[s]
@@ -415,8 +426,34 @@ class Recovery:
         if (self.age >= self._horizons).any():
             for q in range(len(self.blocks)):
                 self._forget(q)
+        if self._guessed:  # every block is evaluated on this cycle
+            self.coasted_only[:] = True
+            self._guessed = False
         self.age += 1
         self.join_age += 1
+
+    def widening(self, q: int) -> float:
+        """On a cycle :meth:`ready` just refused for ``q``: how far the bound of its transient
+        exceeds the headroom. Widened by that, each threshold is beyond what the healthy
+        residual plus the transient reaches, so a residual outside the widened band is a fault
+        as surely as one outside the band is when the block is ready.
+
+        Only while the bound has grown by coasted cycles alone since the block was last
+        evaluated (:attr:`coasted_only`: frames of the block lost or bad while the SYNCs came,
+        as bit flips make): their bound is of corrections measured on the block's own
+        evaluated cycles, capped by ``|x| + x_max``. The other parts of the bound are guesses
+        from the largest values seen (``dx_max`` per cycle of a plant that moved on while the
+        filter did not step, a join's unknown state): at the end of a wait they hold with the
+        decay's margin (a bound twice too small costs ~50 more cycles of the EHA block), at its
+        start they do not (measured: 1,000 cycles without SYNCs gave a transient of 40 against
+        a bound of 22). Until that wait has ended, and while joining, the widening is
+        infinite: not judged. Once it has ended, what is left of the guess fits the headroom,
+        the risk the plain evaluation takes as well."""
+        if self.joining[q] or not self.coasted_only[q]:
+            return float("inf")
+        b = self.blocks[q]
+        bound = b.transient(self.error[q], int(self.age[q]) - 1, self.missed[q])
+        return max(bound - b.headroom, 0.0)
 
     def ready(self, q: int) -> bool:
         """One more available cycle of ``q``: may it be evaluated in this one?"""
@@ -426,7 +463,10 @@ class Recovery:
             self._forget(q)
             self.age[q] += 1
             self.join_age[q] += 1
-            return bool(age >= self.wait[q])
+            if age < self.wait[q]:
+                return False
+            self.coasted_only[q] = True
+            return True
         self.age[q] += 1
         self.join_age[q] += 1
         if join_age < self.floor:
@@ -437,6 +477,7 @@ class Recovery:
         if transient > b.headroom:
             return False
         self.joining[q] = False
+        self.coasted_only[q] = True
         # One error from now on, dated at the gap: the join's decayed to then, plus the gap's.
         self.error[q] = b.decayed(join, join_age - age) + self.error[q]
         return True

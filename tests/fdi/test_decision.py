@@ -84,6 +84,18 @@ def test_a_cycle_not_evaluated_neither_fails_nor_heals() -> None:
     assert _confirm(3, "0010", "1100")[0] == "0000"
 
 
+def test_a_cycle_judged_on_widened_thresholds_fails_but_does_not_heal() -> None:
+    # Widened (a recovery's wait): cycles 3-6. The failure at 3 confirms; the passing widened
+    # cycles 4-6 do not heal; the evaluated passing cycles 7, 8 and 9 keep it; healed at 10.
+    c = FaultConfirmation(1, 3)
+    evaluated, widened, failed = "11100001111", "00011110000", "00010000000"
+    out = ""
+    for f, e, w in zip(failed, evaluated, widened, strict=True):
+        step = c.step(np.array([f == "1"]), np.array([e == "1"]), np.array([w == "1"]))
+        out += "1" if step[0] else "0"
+    assert out == "00011111110"
+
+
 def test_the_status_byte_has_the_iso_14229_bits() -> None:
     _, status, _ = _confirm(2, "010000")
     failed, this_cycle, confirmed = (

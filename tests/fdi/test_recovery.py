@@ -338,3 +338,51 @@ def test_a_lost_sync_grows_the_bound_only_when_the_ecus_answered_it(
         assert [j for j in unanswered.members if unanswered.health[j].skipped != (k, k, 1)] == []
         not_ok = [r.cycle for r in reports if any(s is not AgentState.OK for s in r.states)]
         assert not_ok == [k], gateway
+
+
+@pytest.mark.parametrize("gap", [5, 50, 1_000])
+def test_a_fault_during_the_wait_after_coasted_cycles_is_judged_on_widened_thresholds(
+    started: dict[int, GatewayMonitor], run: Run, gap: int
+) -> None:
+    """Agent 3's position frames lost for ``gap`` cycles while the SYNCs come (its blocks
+    coast), then a sensor bias of 50 µm on it from the first frame back. The EHA block waits
+    NOT_READY for its bound (48 to ~400 cycles), but it is judged meanwhile against the
+    thresholds widened by what the bound exceeds the headroom by: FAULT after the 3 cycles of
+    the 3-of-5 persistence, not at the end of the wait (as before 2026-12-22). Without the
+    bias there is no FAULT (here, and in the gap tests above, which run the same path)."""
+    back = START + gap
+    y = run.y.copy()
+    y[back:, run.agent_ids.index(3)] += 50e-6
+    biased = Run(run.u, y, run.agent_ids)
+    for gateway, warm in started.items():
+        m = copy.deepcopy(warm)
+        reports = feed(m, biased, range(START, back + 600), {3: range(START, back)})
+        waits = [int(e.split("NOT_READY for ")[1].split()[0]) for e in reports[gap].events]
+        assert max(waits) >= 13, (gateway, reports[gap].events)
+        q = m.members.index(3)
+        first = next(r.cycle for r in reports if r.states[q] is AgentState.FAULT)
+        assert first - back == 2, gateway
+        # The same run without the bias: NOT_READY while the wait lasts, never FAULT.
+        clean = copy.deepcopy(warm)
+        reports = feed(clean, run, range(START, back + 600), {3: range(START, back)})
+        assert faults(reports, clean.members) == [], gateway
+        assert any(r.states[q] is AgentState.NOT_READY for r in reports[gap + 3 :]), gateway
+
+
+def test_after_a_gap_without_syncs_the_wait_is_not_judged(
+    started: dict[int, GatewayMonitor], run: Run
+) -> None:
+    """Every frame lost for 1,000 cycles: the filter did not step while the plants moved on,
+    and the bound of that error is a guess (the largest step seen per cycle): 40 against its
+    22 at the first cycles back. The wait is not judged on widened thresholds there (it would
+    report FAULT on healthy agent 3 from cycle 4 on); the end of the wait is robust to it."""
+    for gateway, warm in started.items():
+        m = copy.deepcopy(warm)
+        q = m.members.index(3)
+        lost = {0: range(START, START + 1_000)}
+        reports = feed(m, run, range(START, START + 1_005), lost)
+        assert reports[-1].states[q] is AgentState.NOT_READY, gateway
+        assert m.recovery.widening(q) == float("inf"), gateway
+        reports += feed(m, run, range(START + 1_005, START + 2_000), lost)
+        assert faults(reports, m.members) == [], gateway
+        assert m.recovery.coasted_only[q], gateway  # the wait has ended: judged again

@@ -16,11 +16,12 @@ count (a FAULT on an agent before its fault's onset) and the detection delays (f
 the first FAULT about that agent in a GW_Status frame of each gateway that monitors it) over
 the paper demo's 44 s with its three faults (``scenario_demo.yaml``), p50/p95/max. Required: 0
 false FAULT at every rate; at 1 %, over three seeds, every fault detected by every gateway that
-monitors it, and the steps' delay p95 <= 100 ms (the delays are in simulated cycles: the same
-on any machine). The issue's p95 <= 100 ms at 1 % holds for the steps (11 ms since
-2026-12-22; 475 ms before) but not for the ramp (582 ms; 173-198 ms on a clean bus, where it
-crosses its threshold late): that is not asserted; the figures are printed for every rate and
-the README's Reliability section states the gap.
+monitors it, the steps' delay p95 <= 100 ms, and the ramp's p95 at most 100 ms more than
+at 0.1 % (the delays are in simulated cycles: the same on any machine). The steps: 11 ms
+(475 ms before 2026-12-22). The ramp: 222 ms (582 ms before the waits after bad frames were
+judged on widened thresholds, 2026-12-22), against 173-198 ms on a clean bus, where it crosses
+its threshold late: an absolute p95 <= 100 ms over all faults is not reachable on any bus
+with this detector (the README's Reliability section says so).
 """
 
 from __future__ import annotations
@@ -220,6 +221,18 @@ def test_at_1_percent_the_steps_are_detected_within_100_ms_p95(
 ) -> None:
     steps = outcomes[0.01].delays["step"]
     assert len(steps) == 18 and np.percentile(steps, 95) <= 100.0, outcomes[0.01].line()
+
+
+def test_at_1_percent_the_ramp_is_detected_within_100_ms_of_a_clean_bus_p95(
+    outcomes: dict[float, Outcome],
+) -> None:
+    """The ramp crosses its threshold 173-198 ms after its onset on a clean bus (173 ms at
+    0.1 %, seed 2022): that is the detector, not the bus. What the corruption adds is the
+    measure here: p95 at most 100 ms more (222 ms since 2026-12-22, when the waits after bad
+    frames began to be judged on widened thresholds; 582 ms before)."""
+    ramp = outcomes[0.01].delays["ramp"]
+    clean = max(outcomes[0.001].delays["ramp"])
+    assert len(ramp) == 9 and np.percentile(ramp, 95) <= clean + 100.0, outcomes[0.01].line()
 
 
 def _cycles_in(history: list[tuple[int, str]], state: str, start: int, end: int) -> int:
