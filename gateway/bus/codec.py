@@ -60,6 +60,7 @@ from gateway.bus.frames import (
     FRAME_KINDS,
     BadFrameError,
     CommandFrame,
+    ConsensusFrame,
     Encoded,
     Frame,
     FrameKind,
@@ -71,6 +72,7 @@ from gateway.bus.protocol import AgentState, Counter, Counters, EcuStatus
 from gateway.errors import ConfigError
 
 DBC_NAME: Final = "hil_fdi.dbc"
+CONSENSUS: Final = "FDI_Consensus"  # the arbiter's frame (optional in a bus definition)
 
 _ECU_STATUS: Final = {s.value: s for s in EcuStatus}
 _AGENT_STATE: Final = {s.value: s for s in AgentState}
@@ -227,6 +229,11 @@ class FrameCodec:
             layouts.append(self._compile_position(q))
             layouts.append(self._compile_status(q))
             layouts.append(self._compile_residual(q))
+        # The arbiter's frame, when the bus definition has one (only ``hil-fdi arbiter``
+        # needs it; the bus plan of the loop does not count it: see :meth:`cycle_times`).
+        optional = []
+        if any(m.name == CONSENSUS for m in db.messages):
+            optional.append(self._compile_consensus())
         self._ids: dict[tuple[FrameKind, int | None], int] = {
             (lay.kind, lay.agent): lay.frame_id for lay in layouts
         }
@@ -235,10 +242,12 @@ class FrameCodec:
             "position": self._build_position,
             "status": self._build_status,
             "residual": self._build_residual,
+            "consensus": self._build_consensus,
         }
-        self._layouts: dict[int, _Layout] = {lay.frame_id: lay for lay in layouts}
+        self._ids.update({(lay.kind, lay.agent): lay.frame_id for lay in optional})
+        self._layouts: dict[int, _Layout] = {lay.frame_id: lay for lay in [*layouts, *optional]}
         self._decoders: dict[int, tuple[_Layout, Callable[[_Layout, list[int]], Frame]]] = {
-            lay.frame_id: (lay, builders[lay.kind]) for lay in layouts
+            lay.frame_id: (lay, builders[lay.kind]) for lay in self._layouts.values()
         }
         for name, masks in self._counter_masks.items():
             if len(masks) != 1:
@@ -407,6 +416,22 @@ class FrameCodec:
             slots,
         )
 
+    def _compile_consensus(self) -> _Layout:
+        message = self._message(CONSENSUS)
+        slots = tuple(sorted(set(self._slots(message, "State_A")) | set(self.agents)))
+        fields = [self._counter(message, "Alive"), self._counter(message, "Cycle")]
+        fields += [self._enum(message, f"State_A{q}", AgentState) for q in slots]
+        fields += [self._field(message, name) for name in ("FaultMask", "Disagreeing", "Silent")]
+        return _Layout(
+            message.name,
+            message.frame_id,
+            "consensus",
+            None,
+            self._crc_register(message),
+            tuple(fields),
+            slots,
+        )
+
     def _compile_residual(self, agent: int) -> _Layout:
         message = self._message(f"GW_Residual_{agent}")
         # A gateway monitors itself and at most all the other agents.
@@ -431,7 +456,8 @@ class FrameCodec:
         Parameters
         ----------
         kind
-            ``"command"`` (no agent), ``"position"``, ``"status"`` or ``"residual"``.
+            ``"command"`` and ``"consensus"`` (no agent), ``"position"``, ``"status"`` or
+            ``"residual"``.
         agent
             The agent (ECU or gateway) the frame belongs to.
 
@@ -458,7 +484,9 @@ class FrameCodec:
         return self._layouts[frame_id].name
 
     def cycle_times(self) -> dict[int, float]:
-        """Cycle time of each frame (``GenMsgCycleTime``), in seconds, by frame id."""
+        """Cycle time of each frame of the loop and the gateways (``GenMsgCycleTime``), in
+        seconds, by frame id. Not the arbiter's ``FDI_Consensus``, which is on the bus only
+        when ``hil-fdi arbiter`` runs (100 frames/s more)."""
         return dict(self._cycle_times)
 
     # --- editing a frame (the bus-fault injector's FrameEditor) --------------------------
@@ -711,7 +739,50 @@ class FrameCodec:
             a ``fault_mask`` that contradicts ``states``.
         """
         layout = self._layout("status", agent)
+        values = self._state_codes(layout, states)
+        derived = _fault_mask(layout.slots, values)
+        if fault_mask is not None and fault_mask != derived:
+            raise BadFrameError(
+                "format",
+                layout.name,
+                layout.frame_id,
+                f"FaultMask: expected {derived:#08b} from the states, got {fault_mask:#08b}",
+            )
+        return Encoded(self._pack(layout, [alive, cycle, *values, derived, test_failed]), ())
+
+    def encode_consensus(
+        self,
+        cycle: int,
+        alive: int,
+        states: Mapping[int, int],
+        disagreeing: Sequence[int] = (),
+        silent: Sequence[int] = (),
+    ) -> Encoded:
+        """Encode ``FDI_Consensus``: consolidated verdict per agent slot (slots not given are
+        sent as ``NOT_MONITORED``), the gateways that disagree and those that are silent (bit
+        ``g-1`` each). ``ConfigError`` when the bus definition has no such frame."""
+        if ("consensus", None) not in self._ids:
+            raise ConfigError(f"{self.path}: expected a message {CONSENSUS!r}, found none")
+        layout = self._layout("consensus", None)
         fields = layout.fields
+        values = self._state_codes(layout, states)
+        width = fields[-1].mask.bit_length()  # Disagreeing and Silent: a bit per gateway
+        masks = []
+        for name, gateways in (("Disagreeing", disagreeing), ("Silent", silent)):
+            if any(not 1 <= g <= width for g in gateways):
+                raise BadFrameError(
+                    "range",
+                    layout.name,
+                    layout.frame_id,
+                    f"{name}: expected gateways 1..{width}, got {sorted(gateways)}",
+                )
+            masks.append(sum(1 << (g - 1) for g in set(gateways)))
+        derived = _fault_mask(layout.slots, values)
+        return Encoded(self._pack(layout, [alive, cycle, *values, derived, *masks]), ())
+
+    def _state_codes(self, layout: _Layout, states: Mapping[int, int]) -> list[int]:
+        """The raw ``State_A<q>`` values of a status or consensus frame, one per agent slot
+        (``NOT_MONITORED`` for a slot not given); ``BadFrameError`` for an unknown slot."""
         values = [AgentState.NOT_MONITORED.value] * len(layout.slots)
         for q, state in states.items():
             try:
@@ -723,16 +794,9 @@ class FrameCodec:
                     layout.frame_id,
                     f"states: expected agent slots {list(layout.slots)}, got {q!r}",
                 ) from None
-            values[index] = self._code(layout, fields[2 + index], state)
-        derived = _fault_mask(layout.slots, values)
-        if fault_mask is not None and fault_mask != derived:
-            raise BadFrameError(
-                "format",
-                layout.name,
-                layout.frame_id,
-                f"FaultMask: expected {derived:#08b} from the states, got {fault_mask:#08b}",
-            )
-        return Encoded(self._pack(layout, [alive, cycle, *values, derived, test_failed]), ())
+            # The State_A fields follow the Alive and Cycle counters.
+            values[index] = self._code(layout, layout.fields[2 + index], state)
+        return values
 
     def residual_capacity(self, agent: int) -> int:
         """How many residual components ``GW_Residual_<agent>`` holds (``R1..Rn``)."""
@@ -780,7 +844,7 @@ class FrameCodec:
         raws += [0] * (len(layout.slots) - len(residuals))
         return Encoded(self._pack(layout, raws), tuple(clamped))
 
-    def _layout(self, kind: FrameKind, agent: int) -> _Layout:
+    def _layout(self, kind: FrameKind, agent: int | None) -> _Layout:
         return self._layouts[self.frame_id(kind, agent)]
 
     # --- decoding ----------------------------------------------------------------------
@@ -882,10 +946,9 @@ class FrameCodec:
         )
 
     @staticmethod
-    def _build_status(layout: _Layout, raws: list[int]) -> Frame:
-        assert layout.agent is not None
-        values = raws[2:-2]
-        mask, test_failed = raws[-2], raws[-1]
+    def _states(layout: _Layout, values: list[int], mask: int) -> dict[int, AgentState]:
+        """The agent slots' states of a status or consensus frame, checked against its
+        ``FaultMask``."""
         derived = _fault_mask(layout.slots, values)
         if mask != derived:
             raise BadFrameError(
@@ -894,15 +957,26 @@ class FrameCodec:
                 layout.frame_id,
                 f"FaultMask: expected {derived:#08b} from the states, got {mask:#08b}",
             )
-        states = {q: _AGENT_STATE[v] for q, v in zip(layout.slots, values, strict=True)}
+        return {q: _AGENT_STATE[v] for q, v in zip(layout.slots, values, strict=True)}
+
+    @staticmethod
+    def _build_status(layout: _Layout, raws: list[int]) -> Frame:
+        assert layout.agent is not None
+        mask, test_failed = raws[-2], raws[-1]
         return StatusFrame(
             agent=layout.agent,
             cycle=raws[1],
             alive=raws[0],
-            states=states,
+            states=FrameCodec._states(layout, raws[2:-2], mask),
             fault_mask=mask,
             test_failed=test_failed,
         )
+
+    @staticmethod
+    def _build_consensus(layout: _Layout, raws: list[int]) -> Frame:
+        mask, disagreeing, silent = raws[-3:]
+        states = FrameCodec._states(layout, raws[2:-3], mask)
+        return ConsensusFrame(raws[1], raws[0], states, mask, disagreeing, silent)
 
     @staticmethod
     def _build_residual(layout: _Layout, raws: list[int]) -> Frame:

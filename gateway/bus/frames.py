@@ -15,10 +15,16 @@ import can
 from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import FrameError
 
-FrameKind = Literal["command", "position", "status", "residual"]
+FrameKind = Literal["command", "position", "status", "residual", "consensus"]
 FrameErrorKind = Literal["length", "crc", "range", "format"]
 
-FRAME_KINDS: Final[tuple[FrameKind, ...]] = ("command", "position", "status", "residual")
+FRAME_KINDS: Final[tuple[FrameKind, ...]] = (
+    "command",
+    "position",
+    "status",
+    "residual",
+    "consensus",
+)
 DATA_LENGTH: Final = 8
 
 
@@ -104,7 +110,20 @@ class ResidualFrame:
     residuals: tuple[float, ...]
 
 
-Frame = CommandFrame | PositionFrame | StatusFrame | ResidualFrame
+@dataclass(frozen=True, slots=True)
+class ConsensusFrame:
+    """``FDI_Consensus``: the arbiter's consolidated verdict about every agent slot, and the
+    gateways (bit ``g-1``) that disagree or are silent."""
+
+    cycle: int
+    alive: int
+    states: dict[int, AgentState]
+    fault_mask: int
+    disagreeing: int
+    silent: int
+
+
+Frame = CommandFrame | PositionFrame | StatusFrame | ResidualFrame | ConsensusFrame
 
 
 class Encoded(NamedTuple):

@@ -26,6 +26,7 @@ from gateway.bus.e2e import crc8_j1850, e2e_crc
 from gateway.bus.frames import (
     BadFrameError,
     CommandFrame,
+    ConsensusFrame,
     PositionFrame,
     ResidualFrame,
     StatusFrame,
@@ -99,6 +100,19 @@ LAYOUT: dict[str, tuple[int, str, int, dict[str, tuple[int, int, bool]]]] = {
         )
         for q in AGENTS
     },
+    "FDI_Consensus": (
+        0x130,
+        "ARB",
+        10,
+        {
+            **COUNTERS,
+            "Cycle": (12, 12, False),
+            **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in range(1, 7)},
+            "FaultMask": (42, 6, False),
+            "Disagreeing": (48, 6, False),
+            "Silent": (54, 6, False),
+        },
+    ),
 }
 CRC_FRAMES = [name for name in LAYOUT if not name.startswith("GW_Residual")]
 
@@ -158,7 +172,8 @@ def test_dbc_loads_strictly_with_the_specified_layout(
     db: cantools.database.can.Database,
 ) -> None:
     assert sorted(m.name for m in db.messages) == sorted(LAYOUT)
-    assert [n.name for n in db.nodes] == ["FCC", "ECU_1", "ECU_2", "ECU_3", "GW_1", "GW_2", "GW_3"]
+    nodes = ["FCC", "ECU_1", "ECU_2", "ECU_3", "GW_1", "GW_2", "GW_3", "ARB"]
+    assert [n.name for n in db.nodes] == nodes
     assert db.dbc is not None
     assert db.dbc.attributes["BusType"].value == "CAN"
     assert db.dbc.attributes["Baudrate"].value == 1_000_000
@@ -171,7 +186,8 @@ def test_dbc_loads_strictly_with_the_specified_layout(
         assert msg.senders == [sender]
         assert msg.cycle_time == cycle_ms
         assert msg.comment
-        expected_send = "CyclicAndSpontan" if name.startswith("GW_Status") else "Cyclic"
+        spontaneous = name.startswith(("GW_Status", "FDI_Consensus"))
+        expected_send = "CyclicAndSpontan" if spontaneous else "Cyclic"
         assert msg.send_type == expected_send
         layout = {s.name: (s.start, s.length, s.is_signed) for s in msg.signals}
         assert layout == signals, name
@@ -350,6 +366,54 @@ def test_status_round_trip(codec: FrameCodec, db: cantools.database.can.Database
     )
 
 
+def test_consensus_round_trip(codec: FrameCodec, db: cantools.database.can.Database) -> None:
+    for values in product(list(AgentState), repeat=3):
+        states = dict(zip((1, 2, 3), values, strict=True))
+        encoded = codec.encode_consensus(4095, 15, states, disagreeing=(2,), silent=(1, 3))
+        frame = codec.decode(encoded.message)
+        expected_mask = sum(1 << (s - 1) for s, v in states.items() if v == AgentState.FAULT)
+        assert frame == ConsensusFrame(
+            cycle=4095,
+            alive=15,
+            states={**states, **dict.fromkeys((4, 5, 6), AgentState.NOT_MONITORED)},
+            fault_mask=expected_mask,
+            disagreeing=0b010,
+            silent=0b101,
+        )
+        decoded = reference(db, 0x130, encoded.message.data)
+        assert (decoded["FaultMask"], decoded["Disagreeing"], decoded["Silent"]) == (
+            expected_mask,
+            0b010,
+            0b101,
+        )
+        assert [decoded[f"State_A{s}"] for s in (1, 2, 3)] == list(values)
+    with pytest.raises(BadFrameError, match=r"Silent: expected gateways 1..6, got \[7\]"):
+        codec.encode_consensus(0, 0, {}, silent=(7,))
+    with pytest.raises(BadFrameError, match="expected agent slots"):
+        codec.encode_consensus(0, 0, {9: AgentState.OK})
+    bad = pack("FDI_Consensus", {"Alive": 0, "Cycle": 0, "State_A1": 1, "FaultMask": 0})
+    expect_bad(codec, message(0x130, bad), "format")
+
+
+def test_a_bus_definition_without_the_arbiter_frame_still_serves_the_loop(
+    tmp_path: Path,
+) -> None:
+    text = DBC.read_text()
+    start = text.index("BO_ 304 FDI_Consensus")
+    end = text.index("BO_ 305 ", start)
+    lines = [
+        line
+        for line in (text[:start] + text[end:]).splitlines()
+        if " 304 " not in line and not line.startswith("CM_ BU_ ARB")
+    ]
+    path = tmp_path / "no_arbiter.dbc"
+    path.write_text("\n".join(lines).replace(" GW_3 ARB", " GW_3") + "\n")
+    codec = FrameCodec(path)
+    assert codec.decode(codec.encode_status(1, 0, 0, {1: AgentState.OK}).message) is not None
+    with pytest.raises(ConfigError, match="expected a message 'FDI_Consensus', found none"):
+        codec.encode_consensus(0, 0, {})
+
+
 def test_residual_round_trip(codec: FrameCodec, db: cantools.database.can.Database) -> None:
     rng = random.Random(3)
     limit = 3.2767
@@ -461,6 +525,9 @@ def valid_frames(codec: FrameCodec) -> dict[str, can.Message]:
             q, 77, 5, {1: AgentState.FAULT, 2: AgentState.COMM_LOST, 3: AgentState.OK}
         ).message
         frames[f"GW_Residual_{q}"] = codec.encode_residual(q, 77, (0.1, -0.2, 0.3)).message
+    frames["FDI_Consensus"] = codec.encode_consensus(
+        77, 5, {1: AgentState.FAULT, 2: AgentState.NOT_READY, 3: AgentState.OK}, (1,), (3,)
+    ).message
     return frames
 
 
@@ -603,7 +670,10 @@ def test_lookups(codec: FrameCodec) -> None:
         assert codec.name(0x120 + q) == f"GW_Status_{q}"
     with pytest.raises(ConfigError, match="position"):
         codec.frame_id("position", 4)
-    expected = {LAYOUT[name][0]: LAYOUT[name][2] / 1000 for name in LAYOUT}
+    assert codec.frame_id("consensus") == 0x130
+    # The loop's and the gateways' frames: the arbiter's is on the bus only when it runs.
+    loop = [name for name in LAYOUT if name != "FDI_Consensus"]
+    expected = {LAYOUT[name][0]: LAYOUT[name][2] / 1000 for name in loop}
     assert codec.cycle_times() == pytest.approx(expected)
     assert codec.baudrate == 1_000_000
 

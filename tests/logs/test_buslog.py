@@ -29,7 +29,7 @@ from gateway.logs.buslog import (
     read_log,
 )
 
-IDS = FrameCodec().frame_ids
+IDS = frozenset(FrameCodec().cycle_times())  # the loop's frames (no arbiter on the bus here)
 
 
 def frames(n: int, start: float = 1_700_000_000.0) -> list[can.Message]:

@@ -138,7 +138,7 @@ def test_bad_rules_are_refused_naming_field_expectation_and_value(
             _rule(kind="drop", frame="ECU_Position_9"),
             "frame: expected one of FCC_Command, ECU_Position_1, GW_Status_1, GW_Residual_1,"
             " ECU_Position_2, GW_Status_2, GW_Residual_2, ECU_Position_3, GW_Status_3,"
-            " GW_Residual_3, got 'ECU_Position_9'",
+            " GW_Residual_3, FDI_Consensus, got 'ECU_Position_9'",
         ),
         (
             _rule(kind="replace", frame="ECU_Position_2", signal="Speed", value=1.0),
