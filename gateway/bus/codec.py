@@ -471,8 +471,13 @@ class FrameCodec:
         except KeyError:
             raise ConfigError(
                 f"frame_id: expected a kind in {FRAME_KINDS} with an agent in {self.agents}"
-                f" (none for 'command'), got ({kind!r}, {agent!r})"
+                f" (none for 'command' and 'consensus'), got ({kind!r}, {agent!r})"
             ) from None
+
+    def has(self, kind: FrameKind, agent: int | None = None) -> bool:
+        """Whether this codec has the frame (``FDI_Consensus`` is optional in a bus
+        definition)."""
+        return (kind, agent) in self._ids
 
     @property
     def frame_ids(self) -> frozenset[int]:
@@ -761,7 +766,7 @@ class FrameCodec:
         """Encode ``FDI_Consensus``: consolidated verdict per agent slot (slots not given are
         sent as ``NOT_MONITORED``), the gateways that disagree and those that are silent (bit
         ``g-1`` each). ``ConfigError`` when the bus definition has no such frame."""
-        if ("consensus", None) not in self._ids:
+        if not self.has("consensus"):
             raise ConfigError(f"{self.path}: expected a message {CONSENSUS!r}, found none")
         layout = self._layout("consensus", None)
         fields = layout.fields

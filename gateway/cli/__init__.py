@@ -13,6 +13,7 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   demo       the whole rig on the embedded bus (or one process per node on a real bus)
   replay     diagnose a recorded bus log offline, or play it onto a bus
   inject     fault injector: drop, delay, duplicate, corrupt, replace, flood frames on a bus
+  arbiter    k-of-n consensus of the gateways' verdicts (FDI_Consensus frames)
   bench      the gateway's cost per cycle and the frame rate it sustains
   soak       hours of the fault-free gateway path, every FAULT counted
 
@@ -32,6 +33,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from gateway import __version__
 from gateway.cli import (
+    arbiter,
     bench,
     calibrate,
     demo,
@@ -70,6 +72,7 @@ COMMANDS: tuple[Command, ...] = (
     demo,
     replay,
     inject,
+    arbiter,
     bench,
     soak,
 )

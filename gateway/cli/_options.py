@@ -22,10 +22,9 @@ import can
 from gateway.errors import ConfigError
 from gateway.fdi.monitor import MonitorConfig
 from gateway.logs.buslog import FORMATS, BusLogWriter, open_log
-from gateway.runtime.node import GatewayGroup, GatewayNode, Shutdown, run_node
+from gateway.runtime.node import Served, Shutdown, run_node
 from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.workflows import DEMO_SCENARIO
-from sim_ecus.nodes import EcuGroup, EcuNode
 
 if TYPE_CHECKING:
     Subparsers: TypeAlias = argparse._SubParsersAction[argparse.ArgumentParser]
@@ -257,7 +256,7 @@ def add_realtime_argument(p: argparse.ArgumentParser) -> None:
 def serve(
     name: str,
     bus: can.BusABC,
-    node: EcuNode | EcuGroup | GatewayNode | GatewayGroup,
+    node: Served,
     args: argparse.Namespace,
     frame_period: float,
     log: BusLogWriter | None,

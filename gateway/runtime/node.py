@@ -43,7 +43,7 @@ from gateway.sim.bus_faults import (
     RawFrame,
     RuleCounts,
 )
-from sim_ecus.nodes import EcuGroup, EcuNode, FccNode
+from sim_ecus.nodes import EcuNode, FccNode
 
 Progress = Callable[[int, int], None]
 Clock = Callable[[], float]
@@ -606,9 +606,19 @@ def run_fcc(
     return cycles
 
 
+class Served(Protocol):
+    """A node :func:`run_node` serves: frames in and out, and when it last heard a frame of
+    interest (None: none yet)."""
+
+    @property
+    def last_activity(self) -> float | None: ...
+
+    def on_message(self, msg: can.Message) -> list[can.Message]: ...
+
+
 def run_node(
     bus: can.BusABC,
-    node: EcuNode | EcuGroup | GatewayNode | GatewayGroup,
+    node: Served,
     stop: threading.Event,
     idle_timeout: float | None = None,
     period: float = 0.001,

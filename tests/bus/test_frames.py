@@ -34,6 +34,8 @@ from gateway.bus.frames import (
 from gateway.bus.load import bus_load, frame_bits
 from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError, FrameError
+from gateway.fdi.consensus import Consensus
+from gateway.runtime.arbiter import ArbiterNode
 from gateway.store.config import load_system
 
 DBC = Path(__file__).resolve().parents[2] / "dbc" / "hil_fdi.dbc"
@@ -410,8 +412,13 @@ def test_a_bus_definition_without_the_arbiter_frame_still_serves_the_loop(
     path.write_text("\n".join(lines).replace(" GW_3 ARB", " GW_3") + "\n")
     codec = FrameCodec(path)
     assert codec.decode(codec.encode_status(1, 0, 0, {1: AgentState.OK}).message) is not None
+    assert not codec.has("consensus") and codec.has("status", 1)
     with pytest.raises(ConfigError, match="expected a message 'FDI_Consensus', found none"):
         codec.encode_consensus(0, 0, {})
+    # ... and the arbiter, which sends that frame, refuses it before any frame.
+    consensus = Consensus.of_topology({1: (1, 2, 3)}, codec.counters.cycle)
+    with pytest.raises(ConfigError, match="arbiter sends 'FDI_Consensus'; expected it"):
+        ArbiterNode(codec, consensus)
 
 
 def test_residual_round_trip(codec: FrameCodec, db: cantools.database.can.Database) -> None:

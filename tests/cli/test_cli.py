@@ -9,9 +9,11 @@ import threading
 from pathlib import Path
 
 import can
+import cantools
 import pytest
 
-from gateway.bus.codec import FrameCodec
+from gateway.bus.codec import FrameCodec, default_dbc_path
+from gateway.bus.protocol import AgentState
 from gateway.cli import main
 
 
@@ -53,7 +55,7 @@ def test_design_writes_a_verified_artifact(
 
 
 def test_every_hil_subcommand_explains_itself(capsys: pytest.CaptureFixture[str]) -> None:
-    for command in ("fcc", "ecu", "gateway", "demo", "replay", "bench"):
+    for command in ("fcc", "ecu", "gateway", "arbiter", "demo", "replay", "bench"):
         with pytest.raises(SystemExit) as exc:
             main([command, "--help"])
         assert exc.value.code == 0
@@ -297,3 +299,49 @@ def test_a_node_says_it_does_not_apply_a_scenarios_bus_faults(
     assert code == 0, err
     assert f"{node[0]}: note: {scenario} has 1 bus_faults rules; a node does not apply" in err
     assert f"hil-fdi inject --faults {scenario}" in err
+
+
+def test_the_arbiter_consolidates_the_status_frames_on_a_bus(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``hil-fdi arbiter`` on a python-can bus: 30 cycles of SYNCs and status frames, gateway
+    3 saying OK about agent 2 where gateways 1 and 2 say FAULT. Its FDI_Consensus frames,
+    decoded with cantools from the DBC: agent 2 FAULT, gateway 3 disagreeing."""
+    codec = FrameCodec()
+    ok, fault = AgentState.OK, AgentState.FAULT
+    frames = []
+    for k in range(30):
+        frames.append(codec.encode_command(k, k % 16, {1: 0.0, 2: 0.0, 3: 0.0}).message)
+        for g in (1, 2, 3):
+            says = {1: ok, 2: fault if g != 3 else ok, 3: ok}
+            frames.append(codec.encode_status(g, k, k % 16, says).message)
+    channel = "arbiter-cli"
+
+    def play(bus: can.BusABC) -> None:
+        for msg in frames:
+            bus.send(msg)
+
+    db = cantools.database.load_file(str(default_dbc_path()), strict=True)
+    with can.Bus(interface="virtual", channel=channel) as rig:
+        timer = threading.Timer(0.5, play, [rig])
+        timer.start()
+        try:
+            code = main(["arbiter", "--interface", "virtual", "--channel", channel,
+                         "--idle-timeout", "0.5"])  # fmt: skip
+        finally:
+            timer.cancel()
+            timer.join()
+        sent = []
+        while (msg := rig.recv(timeout=0.1)) is not None:
+            if msg.arbitration_id == 0x130:
+                sent.append(db.decode_message(msg.arbitration_id, msg.data, decode_choices=False))
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "arbiter: quorum agent 1: 2 of 3, agent 2: 2 of 3, agent 3: 2 of 3" in err
+    # The first decision at the second SYNC, then every 10 SYNCs: cycles 1, 11, 21.
+    assert [int(s["Cycle"]) for s in sent] == [1, 11, 21]
+    last = sent[-1]
+    assert (last["State_A1"], last["State_A2"], last["State_A3"]) == (0, 1, 0)
+    assert (last["Disagreeing"], last["Silent"]) == (0b100, 0)
+    assert "arbiter: 3 FDI_Consensus frames, bad frames 0" in err
+    assert "arbiter: gateway 3: disagrees (cycle 1)" in err

@@ -22,11 +22,10 @@ class StatusTap:
         self.frames.append(msg)
         return []
 
-    def history(self, gateway: int, agent: int) -> list[tuple[int, str, bool]]:
-        """``(cycle, State_A<agent>, TestFailed bit of agent)`` of every status frame of
-        ``gateway``, the cycle unwrapped."""
-        message = self.db.get_message_by_name(f"GW_Status_{gateway}")
-        out: list[tuple[int, str, bool]] = []
+    def _decoded(self, name: str) -> list[tuple[int, dict[str, float]]]:
+        """``(cycle, raw signals)`` of every frame named ``name``, the cycle unwrapped."""
+        message = self.db.get_message_by_name(name)
+        out: list[tuple[int, dict[str, float]]] = []
         base = last = 0
         for msg in self.frames:
             if msg.arbitration_id != message.frame_id:
@@ -37,10 +36,34 @@ class StatusTap:
                 base += 4096
                 cycle += 4096
             last = cycle
-            failed = bool(int(signals["TestFailed"]) >> (agent - 1) & 1)
-            out.append((cycle, STATE[int(signals[f"State_A{agent}"])], failed))
+            out.append((cycle, signals))
         return out
+
+    def history(self, gateway: int, agent: int) -> list[tuple[int, str, bool]]:
+        """``(cycle, State_A<agent>, TestFailed bit of agent)`` of every status frame of
+        ``gateway``, the cycle unwrapped."""
+        return [
+            (
+                cycle,
+                STATE[int(signals[f"State_A{agent}"])],
+                bool(int(signals["TestFailed"]) >> (agent - 1) & 1),
+            )
+            for cycle, signals in self._decoded(f"GW_Status_{gateway}")
+        ]
 
     def states(self, gateway: int, agent: int) -> list[tuple[int, str]]:
         """``(cycle, state)`` of every status frame of ``gateway`` about ``agent``."""
         return [(cycle, state) for cycle, state, _ in self.history(gateway, agent)]
+
+    def consensus(self, agent: int) -> list[tuple[int, str, int, int]]:
+        """``(cycle, State_A<agent>, Disagreeing, Silent)`` of every ``FDI_Consensus`` frame,
+        the cycle unwrapped."""
+        return [
+            (
+                cycle,
+                STATE[int(signals[f"State_A{agent}"])],
+                int(signals["Disagreeing"]),
+                int(signals["Silent"]),
+            )
+            for cycle, signals in self._decoded("FDI_Consensus")
+        ]
