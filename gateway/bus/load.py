@@ -119,3 +119,91 @@ def bus_load(
         max_frames_per_second=bitrate / nominal,
         max_frames_per_second_worst=bitrate / worst,
     )
+
+
+CLASSIC_MAX_BITRATE: Final = 1_000_000  # the highest bit rate of classic CAN (ISO 11898-1)
+DEFAULT_MAX_LOAD: Final = 0.80  # worst-case load a bus plan accepts unless told otherwise
+
+
+@dataclass(frozen=True, slots=True)
+class BusPlan:
+    """What the loop's periodic frames take of a bus, at the system's frame period.
+
+    Attributes
+    ----------
+    frame_period
+        The loop's period (s): the SYNC's and the positions' cycle time.
+    load
+        Their load at the plan's bit rate (:func:`bus_load`).
+    """
+
+    frame_period: float
+    load: BusLoad
+
+    def describe(self) -> str:
+        """One line: the frame rate and the load range at the plan's bit rate."""
+        load = self.load
+        return (
+            f"{_rate(load.frames_per_second)} frames/s at a frame period of"
+            f" {self.frame_period * 1e3:g} ms: {load.load:.1%} of {load.bitrate:,} bit/s"
+            f" without stuff bits, {load.load_worst:.1%} worst case (ceiling"
+            f" {load.max_frames_per_second:,.0f}-{load.max_frames_per_second_worst:,.0f}"
+            " frames/s; on-change status frames come on top)"
+        )
+
+    def refusal(self, max_load: float) -> str | None:
+        """Why the plan does not fit under ``max_load`` (worst-case stuffing), with what would
+        fit; None when it fits."""
+        load = self.load
+        if load.load_worst <= max_load:
+            return None
+        ratio = load.load_worst / max_load
+        period = self.frame_period * ratio
+        bitrate = math.ceil(load.bitrate * ratio)
+        if bitrate <= CLASSIC_MAX_BITRATE:
+            faster = f"a bit rate of at least {bitrate:,} bit/s at this frame period"
+        else:
+            faster = (
+                f"a bit rate of {bitrate:,} bit/s, more than classic CAN's"
+                f" {CLASSIC_MAX_BITRATE:,}: no bit rate fits at this frame period"
+            )
+        return (
+            f"bus plan: {_rate(load.frames_per_second)} frames/s at a frame period of"
+            f" {self.frame_period * 1e3:g} ms load {load.bitrate:,} bit/s to"
+            f" {load.load_worst:.1%} with worst-case stuffing ({load.load:.1%} without), over"
+            f" the limit of {max_load:.0%}. What would fit: a frame period of at least"
+            f" {period * 1e3:.3g} ms at this bit rate, or {faster} (CAN FD layouts are not"
+            " available in this version)"
+        )
+
+
+def plan_bus(
+    cycle_times: Mapping[int, float], command_id: int, frame_period: float, bitrate: int
+) -> BusPlan:
+    """The bus plan of the loop at ``frame_period``.
+
+    The bus definition's cycle times (``GenMsgCycleTime``) are those of its nominal frame
+    period, the SYNC's (``command_id``); every frame keeps its ratio to the SYNC (a status
+    frame every 10 SYNCs), so its rate at ``frame_period`` is ``cycle_times[command_id] /
+    (cycle_time * frame_period)``.
+
+    Raises
+    ------
+    ConfigError
+        For a frame period that is not a positive number, a ``command_id`` without a cycle
+        time, or what :func:`bus_load` refuses.
+    """
+    if not (math.isfinite(frame_period) and frame_period > 0):
+        raise ConfigError(f"frame_period: expected seconds > 0, got {frame_period!r}")
+    if command_id not in cycle_times:
+        raise ConfigError(f"command_id: expected one of the frames given, got 0x{command_id:03X}")
+    sync = cycle_times[command_id]
+    rates = {fid: sync / (t * frame_period) for fid, t in cycle_times.items()}
+    return BusPlan(frame_period, bus_load(rates, bitrate))
+
+
+def _rate(frames_per_second: float) -> str:
+    """A frame rate to read: whole frames from 100/s on, three digits below (57.5)."""
+    if frames_per_second >= 100:
+        return f"{frames_per_second:,.0f}"
+    return f"{frames_per_second:.3g}"

@@ -19,14 +19,18 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 import can
 
+from gateway.bus.codec import FrameCodec
+from gateway.bus.load import CLASSIC_MAX_BITRATE, DEFAULT_MAX_LOAD, BusPlan, plan_bus
 from gateway.errors import ConfigError
 from gateway.fdi.monitor import MonitorConfig
 from gateway.logs.buslog import FORMATS, BusLogWriter, open_log
 from gateway.runtime.node import Served, Shutdown, run_node
 from gateway.runtime.realtime import no_gc_pauses, set_realtime
-from gateway.workflows import DEMO_SCENARIO
+from gateway.workflows import DEMO_SCENARIO, hil_codec
 
 if TYPE_CHECKING:
+    from gateway.model.system import SystemConfig
+
     Subparsers: TypeAlias = argparse._SubParsersAction[argparse.ArgumentParser]
     """What each command module's ``add_subparser`` adds its parser to."""
 
@@ -47,10 +51,35 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--bitrate", type=int_in(1), default=None, help="bit rate, e.g. 1000000")
 
 
+def add_bus_plan_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--max-bus-load",
+        type=number_in(0.0, 100.0, above=True, unit="%"),
+        default=DEFAULT_MAX_LOAD * 100,
+        help="refuse to start when the loop's periodic frames, at the configuration's frame"
+        " period and --bitrate (none given: 1 Mbit/s), would load the bus beyond this many"
+        f" percent with worst-case stuffing (default {DEFAULT_MAX_LOAD * 100:g})",
+    )
+
+
+def planned_codec(args: argparse.Namespace, system: SystemConfig) -> tuple[FrameCodec, BusPlan]:
+    """The rig's codec (:func:`hil_codec`) and its bus plan at ``--bitrate``; refuses, before
+    any node starts, a plan over ``--max-bus-load``, saying what would fit."""
+    codec = hil_codec(system)
+    bitrate = args.bitrate or CLASSIC_MAX_BITRATE
+    plan = plan_bus(codec.cycle_times(), codec.frame_id("command"), system.frame_period, bitrate)
+    refusal = plan.refusal(args.max_bus_load / 100)
+    if refusal is not None:
+        assumed = "" if args.bitrate else " (no --bitrate given: 1 Mbit/s assumed)"
+        raise ConfigError(f"{refusal}; --max-bus-load sets the limit{assumed}")
+    return codec, plan
+
+
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of a simulated node (fcc, ecu): configuration, bus and scenario."""
+    """The options of a simulated node (fcc, ecu): configuration, bus, its plan, scenario."""
     add_config_argument(p)
     add_bus_arguments(p)
+    add_bus_plan_argument(p)
     p.add_argument(
         "--scenario",
         type=Path,

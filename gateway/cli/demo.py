@@ -19,14 +19,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gateway.bus.codec import FrameCodec
-from gateway.bus.load import bus_load
+from gateway.bus.load import BusPlan
 from gateway.cli._options import (
     add_bus_arguments,
+    add_bus_plan_argument,
     add_config_argument,
     add_log_arguments,
     int_in,
     number_in,
     open_bus,
+    planned_codec,
 )
 from gateway.cli._output import (
     REPORTER,
@@ -60,7 +62,6 @@ from gateway.workflows import (
     DEMO_SCENARIO,
     ensure_design,
     ensure_thresholds,
-    hil_codec,
     hil_scenario,
 )
 
@@ -165,6 +166,7 @@ def _print_summary(
     recordings: Sequence[Path],
     out_dir: Path,
     elapsed: float,
+    plan: BusPlan,
     log: BusLogWriter | None = None,
     jitter: str | None = None,
     timing: str | None = None,
@@ -176,14 +178,7 @@ def _print_summary(
         f" in {elapsed:.1f} s; verdicts decoded from the GW_Status frames on the bus:"
     )
     print(outcome_table)
-    codec = FrameCodec(agents=system.agent_ids)
-    load = bus_load({fid: 1.0 / period for fid, period in codec.cycle_times().items()}, 1_000_000)
-    print(
-        f"\nbus load at 1 Mbit/s with the DBC cycle times: {load.frames_per_second:,.0f}"
-        f" frames/s, {load.load:.1%} without stuff bits, {load.load_worst:.1%} worst case"
-        f" (ceiling {load.max_frames_per_second:,.0f}-{load.max_frames_per_second_worst:,.0f}"
-        " frames/s; on-change status frames come on top)"
-    )
+    print(f"\nbus plan: {plan.describe()}")
     if jitter is not None:
         print(jitter)
     if bus_faults:
@@ -218,7 +213,8 @@ def _do_demo(args: argparse.Namespace) -> int:
             " the embedded bus runs every node in this process"
         )
     system = load_system(args.config)
-    hil_codec(system)
+    _, plan = planned_codec(args, system)
+    print(f"bus plan: {plan.describe()}")
     scenario_path = args.scenario or preset_path(DEMO_SCENARIO)
     scenario = load_scenario(scenario_path)
     if scenario.bus_faults and not embedded:
@@ -251,6 +247,7 @@ def _do_demo(args: argparse.Namespace) -> int:
             log,
             jitter,
             started,
+            plan,
             stop,
         )
 
@@ -267,6 +264,7 @@ def _run_demo(
     log: BusLogWriter | None,
     jitter: BusJitter | None,
     started: float,
+    plan: BusPlan,
     stop: threading.Event,
 ) -> int:
     try:
@@ -306,13 +304,14 @@ def _run_demo(
                 run.recordings,
                 out_dir,
                 time.perf_counter() - started,
+                plan,
                 log,
                 None if jitter is None or run.jitter is None else _jitter_line(jitter, run.jitter),
                 _watcher_timing(watcher, faults, out_dir, EMBEDDED_CLOCK),
                 run.bus_faults,
             )
         return _demo_processes(
-            args, system, scenario, scenario_path, out_dir, recording_id, stop, log
+            args, system, scenario, scenario_path, out_dir, recording_id, plan, stop, log
         )
     finally:
         if log is not None:
@@ -359,6 +358,7 @@ def _demo_processes(
     scenario_path: Path,
     out_dir: Path,
     recording_id: str,
+    plan: BusPlan,
     stop: threading.Event,
     log: BusLogWriter | None = None,
 ) -> int:
@@ -372,6 +372,7 @@ def _demo_processes(
         ("--interface", args.interface),
         ("--channel", args.channel),
         ("--bitrate", str(args.bitrate) if args.bitrate else None),
+        ("--max-bus-load", f"{args.max_bus_load:g}"),
     ):
         if value:
             bus_args += [flag, value]
@@ -483,6 +484,7 @@ def _demo_processes(
         sorted(out_dir.glob("gateway_*.rrd")),
         out_dir,
         time.perf_counter() - started,
+        plan,
         log,
         timing=_watcher_timing(
             watcher, _gateway_faults(out_dir, system.agent_ids), out_dir, LIVE_CLOCK
@@ -524,6 +526,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     add_config_argument(p)
     add_bus_arguments(p)
+    add_bus_plan_argument(p)
     p.add_argument(
         "--scenario",
         type=Path,

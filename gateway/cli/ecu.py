@@ -15,12 +15,13 @@ from gateway.cli._options import (
     add_realtime_argument,
     close_log,
     open_log_and_bus,
+    planned_codec,
     serve,
 )
 from gateway.cli._output import note_bus_faults_not_applied
 from gateway.errors import ConfigError
 from gateway.store.config import load_system
-from gateway.workflows import hil_codec, hil_scenario
+from gateway.workflows import hil_scenario
 from sim_ecus.nodes import EcuGroup, FccNode, ecu_for
 
 if TYPE_CHECKING:
@@ -35,7 +36,8 @@ def _do_ecu(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"--agent: expected distinct agents of {list(system.agent_ids)}, got {agents}"
         )
-    codec = hil_codec(system)
+    codec, plan = planned_codec(args, system)
+    print(f"ecu {' '.join(map(str, agents))}: bus plan: {plan.describe()}", file=sys.stderr)
     scenario, signals = hil_scenario(system, args.scenario)
     note_bus_faults_not_applied("ecu", scenario, args.scenario)
     resume: dict[int, np.ndarray | None] = dict.fromkeys(agents)

@@ -20,12 +20,13 @@ from gateway.cli._options import (
     int_in,
     number_in,
     open_log_and_bus,
+    planned_codec,
 )
 from gateway.cli._output import ProgressLine, note_bus_faults_not_applied
 from gateway.runtime.node import FccSchedule, Shutdown, run_fcc
 from gateway.runtime.realtime import no_gc_pauses, set_realtime
 from gateway.store.config import load_system
-from gateway.workflows import hil_codec, hil_scenario
+from gateway.workflows import hil_scenario
 from sim_ecus.nodes import FccNode
 
 if TYPE_CHECKING:
@@ -34,7 +35,8 @@ if TYPE_CHECKING:
 
 def _do_fcc(args: argparse.Namespace) -> int:
     system = load_system(args.config)
-    codec = hil_codec(system)
+    codec, plan = planned_codec(args, system)
+    print(f"fcc: bus plan: {plan.describe()}", file=sys.stderr)
     scenario, signals = hil_scenario(system, args.scenario)
     note_bus_faults_not_applied("fcc", scenario, args.scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from gateway.bus.codec import FrameCodec
 from gateway.cli._options import (
     add_bus_arguments,
+    add_bus_plan_argument,
     add_config_argument,
     add_idle_timeout_argument,
     add_log_arguments,
@@ -24,6 +25,7 @@ from gateway.cli._options import (
     close_log,
     monitor_config,
     open_log_and_bus,
+    planned_codec,
     serve,
 )
 from gateway.cli._output import timing_lines
@@ -39,7 +41,7 @@ from gateway.store.artifacts import (
     timing_path,
 )
 from gateway.store.config import load_system
-from gateway.workflows import DEFAULT_DESIGN, DEFAULT_THRESHOLDS, hil_codec
+from gateway.workflows import DEFAULT_DESIGN, DEFAULT_THRESHOLDS
 
 # The gateway takes its frames in batches, every 0.3 frame periods (0.3 ms at 1 ms): a deadline
 # is 2 periods, and a wake-up per frame costs a small host more CPU than the gateway's work.
@@ -76,7 +78,9 @@ def _do_gateway(args: argparse.Namespace) -> int:
     if args.record:
         output_dir(Path(args.record), "recording directory (--record)")
     system = load_system(args.config)
-    codec = hil_codec(system)
+    codec, plan = planned_codec(args, system)
+    name = "gateway " + " ".join(str(a) for a in args.agent)
+    print(f"{name}: bus plan: {plan.describe()}", file=sys.stderr)
     nodes = _make_gateways(args, system, codec)
     node = GatewayGroup(nodes) if len(nodes) > 1 else nodes[0]
     try:
@@ -84,7 +88,6 @@ def _do_gateway(args: argparse.Namespace) -> int:
     except ConfigError:
         node.close()
         raise
-    name = "gateway " + " ".join(str(a) for a in args.agent)
     # Closed in this order also on SIGINT/SIGTERM, each even if the one before failed: the
     # recordings (flushed; an absent viewer is given a bounded wait), the bus, the log.
     with contextlib.ExitStack() as closing:
@@ -136,6 +139,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     add_config_argument(p)
     add_bus_arguments(p)
+    add_bus_plan_argument(p)
     add_log_arguments(p)
     p.add_argument(
         "--agent",

@@ -31,7 +31,7 @@ from gateway.bus.frames import (
     ResidualFrame,
     StatusFrame,
 )
-from gateway.bus.load import bus_load, frame_bits
+from gateway.bus.load import bus_load, frame_bits, plan_bus
 from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError, FrameError
 from gateway.fdi.consensus import Consensus
@@ -787,6 +787,42 @@ def test_bus_load_by_hand(codec: FrameCodec) -> None:
         bus_load(fast, 0)
     with pytest.raises(ConfigError):
         bus_load({0x100: -1.0}, 1_000_000)
+
+
+def test_the_bus_plan_scales_the_dbc_cycle_times_to_the_frame_period(codec: FrameCodec) -> None:
+    sync = codec.frame_id("command")
+    at_1ms = plan_bus(codec.cycle_times(), sync, 0.001, 1_000_000)
+    assert at_1ms.load.frames_per_second == pytest.approx(4600)  # 4 x 1000 + 6 x 100
+    assert at_1ms.load.load_worst == pytest.approx(0.621)
+    assert at_1ms.refusal(0.80) is None
+    # The VM's 80 ms: every frame keeps its ratio to the SYNC (status every 10 SYNCs).
+    at_80ms = plan_bus(codec.cycle_times(), sync, 0.08, 1_000_000)
+    assert at_80ms.load.frames_per_second == pytest.approx(4600 / 80)
+    assert "57.5 frames/s at a frame period of 80 ms: 0.6% of 1,000,000" in at_80ms.describe()
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="frame_period: expected seconds > 0"):
+            plan_bus(codec.cycle_times(), sync, bad, 1_000_000)
+    with pytest.raises(ConfigError, match="command_id: expected one of the frames given"):
+        plan_bus(codec.cycle_times(), 0x7FF, 0.001, 1_000_000)
+
+
+def test_a_bus_plan_over_its_limit_is_refused_with_what_would_fit(codec: FrameCodec) -> None:
+    sync = codec.frame_id("command")
+    slow = plan_bus(codec.cycle_times(), sync, 0.001, 500_000)
+    message = slow.refusal(0.80)
+    assert message is not None
+    # 4,600 frames/s x 135 bits worst case / 500 kbit/s = 124.2 %: 1.55 times the limit.
+    for figure in ("4,600 frames/s", "500,000 bit/s to 124.2%", "(102.1% without)",
+                   "limit of 80%", "frame period of at least 1.55 ms",
+                   "bit rate of at least 776,250 bit/s"):  # fmt: skip
+        assert figure in message, (figure, message)
+    # Where even classic CAN's 1 Mbit/s is too slow, it says so instead of naming a bit rate.
+    tight = plan_bus(codec.cycle_times(), sync, 0.001, 1_000_000).refusal(0.50)
+    assert tight is not None
+    assert "1,242,000 bit/s, more than classic CAN's 1,000,000: no bit rate fits" in tight
+    assert "frame period of at least 1.24 ms" in tight
+    # Exactly at the limit it fits.
+    assert slow.refusal(slow.load.load_worst) is None
 
 
 def test_status_carries_the_per_cycle_decision_in_test_failed(

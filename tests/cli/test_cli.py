@@ -274,6 +274,39 @@ def test_nodes_refuse_bad_options_with_what_was_expected(
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fcc"],
+        ["ecu", "--agent", "1"],
+        ["gateway", "--agent", "1"],
+        ["demo", "--no-log"],
+    ],
+)
+def test_every_loop_command_refuses_a_bus_plan_over_its_limit_before_it_starts(
+    argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """500 kbit/s cannot carry the paper's loop at 1 ms (124 % worst case): refused, with the
+    numbers and what would fit, before any bus is opened or any design is made (the channel
+    named does not exist)."""
+    code = main([*argv, "--interface", "no-such-interface", "--bitrate", "500000"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "bus plan: 4,600 frames/s at a frame period of 1 ms load 500,000 bit/s to 124.2%" in err
+    assert "What would fit: a frame period of at least 1.55 ms" in err
+    assert "cannot open the CAN bus" not in err
+
+
+def test_the_bus_plan_limit_is_the_users(capsys: pytest.CaptureFixture[str]) -> None:
+    """At 1 Mbit/s the loop takes 62.1 % worst case: refused under a 60 % limit, and the
+    message says that no bit rate of classic CAN would fit."""
+    code = main(["fcc", "--interface", "no-such-interface", "--max-bus-load", "60"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "over the limit of 60%" in err and "no bit rate fits" in err
+    assert "(no --bitrate given: 1 Mbit/s assumed)" in err
+
+
 @pytest.mark.parametrize("node", [["fcc"], ["ecu", "--agent", "2", "--idle-timeout", "0.2"]])
 def test_a_node_says_it_does_not_apply_a_scenarios_bus_faults(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], node: list[str]
