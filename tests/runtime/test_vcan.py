@@ -362,7 +362,35 @@ def assert_replay_gives_the_live_verdicts(rig: Rig) -> None:
         a = [data for t, f, data in live if f == fid and t <= end]
         b = [data for t, f, data in replayed if f == fid and t <= end]
         print(f"replay of candump's log: GW_Status_{gateway} {len(b)} frames, live {len(a)}")
-        assert a and b == a, f"gateway {gateway}: replayed status frames differ from the live ones"
+        assert a and b == a, (
+            f"gateway {gateway}: replayed status frames differ from the live ones\n"
+            + replay_difference(live, replayed, fid, end)
+        )
+
+
+def replay_difference(
+    live: list[tuple[float, int, bytes]],
+    replayed: list[tuple[float, int, bytes]],
+    fid: int,
+    end: float,
+) -> str:
+    """Where the live and replayed status frames of ``fid`` part, and what candump logged
+    from the SYNC before that frame on: what it takes to tell a replay defect from a log that
+    lacks a frame the live gateway had."""
+    a = [(t, data) for t, f, data in live if f == fid]
+    b = [(t, data) for t, f, data in replayed if f == fid]
+    first = next(
+        (n for n, (x, y) in enumerate(zip(a, b, strict=False)) if x[1] != y[1]), min(len(a), len(b))
+    )
+    at = a[first][0] if first < len(a) else b[first][0] if first < len(b) else end
+    syncs = [t for t, f, _ in live if f == 0x100 and t <= at]
+    since = syncs[-2] if len(syncs) > 1 else at - 1.0
+    lines = [f"first difference at status frame {first} (t {at:.6f}); end {end:.6f}"]
+    lines += [f"  live   {t:.6f} {d.hex()}" for t, d in a[first : first + 3]]
+    lines += [f"  replay {t:.6f} {d.hex()}" for t, d in b[first : first + 3]]
+    lines.append(f"candump's log from {since:.6f}:")
+    lines += [f"  {t:.6f} {f:03X}#{d.hex()}" for t, f, d in live if since <= t][:60]
+    return "\n".join(lines)
 
 
 def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
