@@ -267,7 +267,9 @@ def add_idle_timeout_argument(p: argparse.ArgumentParser) -> None:
         "--idle-timeout",
         type=number_in(0.0, above=True, unit="s"),
         default=None,
-        help="exit this many seconds after the last frame (default: run until a signal)",
+        help="exit this many seconds after the last frame of the loop (the SYNC, positions);"
+        " before the first one the node waits as long as it takes, as nodes start before the"
+        " FCC (default: run until a signal)",
     )
 
 
