@@ -267,7 +267,8 @@ def add_idle_timeout_argument(p: argparse.ArgumentParser) -> None:
         "--idle-timeout",
         type=number_in(0.0, above=True, unit="s"),
         default=None,
-        help="exit this many seconds after the last frame of the loop (the SYNC, positions);"
+        help="exit this many seconds after the last frame the node acts on (SYNC, positions,"
+        " status frames for the arbiter);"
         " before the first one the node waits as long as it takes, as nodes start before the"
         " FCC (default: run until a signal)",
     )
