@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 from gateway.bus.load import bus_load
 from gateway.cli._options import add_config_argument, int_in
 from gateway.cli._output import REPORTER, table
-from gateway.runtime.bench import design_cost, gateway_cost
+from gateway.runtime.bench import arbiter_cost, design_cost, gateway_cost
 from gateway.store.config import (
     SWEEP_TOPOLOGIES,
     load_scenario,
@@ -67,6 +67,12 @@ def _do_bench(args: argparse.Namespace) -> int:
     print(
         f"needed at {1 / system.frame_period:g} Hz: {1 / system.frame_period:,.0f} cycles/s"
         f" ({cost.frames_per_cycle / system.frame_period:,.0f} frames/s)"
+    )
+    arbiter = arbiter_cost(system, codec, args.cycles)
+    print(
+        f"arbiter (hil-fdi arbiter): {arbiter.per_cycle:.1f} µs per SYNC over {arbiter.cycles}"
+        f" SYNCs with {arbiter.status_frames} status frames (every gateway every 10 cycles),"
+        f" {arbiter.sent} FDI_Consensus frames sent"
     )
     if args.design:
         _design_sweep(args.agents, args.topology)

@@ -23,6 +23,8 @@ while the others agree (``tests/fdi/test_consensus.py``), and is named as disagr
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -92,6 +94,10 @@ class Consensus:
         self._first: int | None = None  # the first: a gateway not heard since is silent later
         # per gateway: cycle of its newest status frame and its verdicts
         self._status: dict[int, tuple[int, Mapping[int, AgentState]]] = {}
+        # The last decision, and the cycle from which some gateway's silence changes it: until
+        # a status frame is taken or that cycle comes, deciding again gives the same verdicts.
+        self._report: ConsensusReport | None = None
+        self._silence_due = math.inf
 
     @classmethod
     def of_topology(
@@ -138,18 +144,26 @@ class Consensus:
         newest = self._status.get(gateway)
         if newest is None or cycle >= newest[0]:
             self._status[gateway] = (cycle, dict(states))
+            self._report = None
         return True
 
     def decide(self) -> ConsensusReport:
-        """The consolidated verdicts now."""
+        """The consolidated verdicts now (the last decision, at the newest cycle, while no
+        status frame has been taken and no gateway's silence has begun since)."""
         latest = self._latest if self._latest is not None else 0
+        last = self._report
+        if last is not None and latest < self._silence_due:
+            if last.cycle != latest:
+                last = self._report = dataclasses.replace(last, cycle=latest)
+            return last
         first = self._first if self._first is not None else 0
+        heard = {g: self._status[g][0] if g in self._status else first for g in self.gateways}
         silent = frozenset(
-            g
-            for g in self.gateways
-            if latest - (self._status[g][0] if g in self._status else first)
-            > self.config.silence_cycles
+            g for g, cycle in heard.items() if latest - cycle > self.config.silence_cycles
         )
+        # The first cycle at which a gateway that still votes falls silent.
+        voting = [cycle for g, cycle in heard.items() if g not in silent]
+        self._silence_due = min(voting, default=math.inf) + self.config.silence_cycles + 1
         states: dict[int, AgentState] = {}
         votes: dict[int, tuple[int, int]] = {}
         disagreeing: set[int] = set()
@@ -172,4 +186,5 @@ class Consensus:
             states[j], votes[j] = state, (ok, fault)
             if state in VOTES:
                 disagreeing |= {g for g, s in cast.items() if s in VOTES and s is not state}
-        return ConsensusReport(latest, states, votes, frozenset(disagreeing), silent)
+        self._report = ConsensusReport(latest, states, votes, frozenset(disagreeing), silent)
+        return self._report

@@ -20,6 +20,7 @@ import can
 
 from gateway.bus.codec import FrameCodec
 from gateway.bus.frames import CommandFrame, PositionFrame
+from gateway.bus.protocol import AgentState
 from gateway.fdi.monitor import GatewayMonitor
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
@@ -134,6 +135,56 @@ def gateway_cost(
         recorder.close()
         cost["record"] += clock() - t0
     return GatewayCost(i, cycles, sum(len(b) for b in frames), sent, cost)
+
+
+@dataclass(frozen=True, slots=True)
+class ArbiterCost:
+    """Seconds the consensus arbiter spent on ``cycles`` SYNCs and the ``status_frames`` that
+    came with them (one per gateway every ``status_every`` cycles, as the DBC's 10 ms);
+    ``sent``: its FDI_Consensus frames."""
+
+    cycles: int
+    status_frames: int
+    sent: int
+    seconds: float
+
+    @property
+    def per_cycle(self) -> float:
+        """Microseconds per SYNC, status frames included."""
+        return self.seconds / self.cycles * 1e6
+
+
+def arbiter_cost(
+    system: SystemConfig, codec: FrameCodec, cycles: int, status_every: int = 10
+) -> ArbiterCost:
+    """Time :class:`ArbiterNode` over ``cycles`` SYNCs of the FCC (commands 0) and the status
+    frames of every gateway (OK about each agent it monitors), made beforehand."""
+    from gateway.fdi.consensus import Consensus  # noqa: PLC0415
+    from gateway.runtime.arbiter import ArbiterNode  # noqa: PLC0415
+
+    monitored = {i: system.topology.monitored(i) for i in system.agent_ids}
+    zero = dict.fromkeys(system.agent_ids, 0.0)
+    frames: list[list[can.Message]] = []
+    alive = dict.fromkeys(system.agent_ids, 0)
+    counters = codec.counters
+    for k in range(cycles):
+        counter = counters.cycle.wrap(k)
+        batch = [codec.encode_command(counter, counters.alive.wrap(k), zero).message]
+        if k % status_every == 0:
+            for g, agents in monitored.items():
+                ok = dict.fromkeys(agents, AgentState.OK)
+                batch.append(codec.encode_status(g, counter, alive[g], ok).message)
+                alive[g] = counters.alive.advance(alive[g])
+        frames.append(batch)
+    arbiter = ArbiterNode(codec, Consensus.of_topology(monitored, counters.cycle))
+    clock = time.perf_counter
+    t0 = clock()
+    for batch in frames:
+        for msg in batch:
+            arbiter.on_message(msg)
+    seconds = clock() - t0
+    status = sum(len(b) - 1 for b in frames)
+    return ArbiterCost(cycles, status, arbiter.sent, seconds)
 
 
 @dataclass(frozen=True, slots=True)

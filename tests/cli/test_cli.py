@@ -100,6 +100,9 @@ def test_bench_prints_its_figures(
     assert main(["bench", "--cycles", "300"]) == 0
     out = capsys.readouterr().out
     assert "frames/s per gateway" in out and "bus ceiling" in out
+    # The arbiter hears the first status frames after SYNC 0 and sends on SYNC 1, then every 10.
+    assert "over 300 SYNCs with 90 status frames" in out
+    assert "30 FDI_Consensus frames sent" in out
     assert "design (the deployed method)" not in out  # the design sweep only with --design
     sweep = ["--design", "--agents", "2,4", "--topology", "complete,ring"]
     assert main(["bench", "--cycles", "300", *sweep]) == 0

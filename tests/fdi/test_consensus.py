@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import random
+from collections.abc import Mapping
+
 import pytest
 
 from gateway.bus.protocol import AgentState, Counter
@@ -111,3 +114,44 @@ def test_bad_quorum_and_silence_are_refused_with_the_numbers() -> None:
         ConsensusConfig(silence_cycles=-5)
     with pytest.raises(ConfigError, match=r"watched by 3 gateways .* quorum of 4 can never"):
         consensus(ConsensusConfig(quorum=4))
+
+
+Event = tuple[int, int | None, Mapping[int, AgentState]]  # (counter, gateway or None: SYNC, ...)
+
+
+def feed(c: Consensus, event: Event) -> None:
+    counter, gateway, states = event
+    if gateway is None:
+        c.on_cycle(counter)
+    else:
+        c.on_status(gateway, counter, states)
+
+
+@pytest.mark.parametrize("watchers", [ALL, {1: (1, 2), 2: (1, 2, 3), 3: (2, 3)}])
+def test_a_decision_kept_between_status_frames_is_the_one_made_afresh(
+    watchers: dict[int, tuple[int, ...]],
+) -> None:
+    """The consensus keeps its last decision until a status frame is taken or a gateway's
+    silence begins: at every step of a random history (SYNCs, some skipped, status frames of
+    the three gateways with random verdicts and ages, the counter wrapping), it decides as a
+    fresh consensus fed the same history does."""
+    rng = random.Random(15)
+    config = ConsensusConfig(silence_cycles=5)
+    kept = Consensus.of_topology(watchers, CYCLE, config)
+    history: list[Event] = []
+    k = 4000
+    for _ in range(600):
+        if rng.random() < 0.5:
+            k += rng.choice((1, 1, 1, 3, 11))
+            event: Event = (k % 4096, None, {})
+        else:
+            states = {j: rng.choice(list(AgentState)) for j in (1, 2, 3)}
+            event = ((k - rng.randint(0, 7)) % 4096, rng.choice((1, 2, 3)), states)
+        history.append(event)
+        feed(kept, event)
+        if not kept.heard:
+            continue
+        fresh = Consensus.of_topology(watchers, CYCLE, config)
+        for e in history:
+            feed(fresh, e)
+        assert kept.decide() == fresh.decide(), history[-4:]
