@@ -262,6 +262,17 @@ def monitor_config(args: argparse.Namespace, frame_period: float) -> MonitorConf
     return MonitorConfig(args.deadline_cycles, args.warmup_cycles, seconds, args.heal_ms / 1e3)
 
 
+def add_connect_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--connect",
+        default=None,
+        metavar="URL",
+        help="also stream the recording to a running Rerun viewer, 10 times a second, e.g."
+        " rerun+http://127.0.0.1:9876/proxy (a viewer that is not there costs the loop at most"
+        " 10 ms a push and the shutdown a few seconds; the files are complete all the same)",
+    )
+
+
 def add_idle_timeout_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--idle-timeout",

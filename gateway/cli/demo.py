@@ -24,6 +24,7 @@ from gateway.cli._options import (
     add_bus_arguments,
     add_bus_plan_argument,
     add_config_argument,
+    add_connect_argument,
     add_log_arguments,
     int_in,
     number_in,
@@ -281,6 +282,7 @@ def _run_demo(
                 scenario,
                 record_dir=out_dir,
                 recording_id=recording_id,
+                connect=args.connect,
                 progress=progress.update,
                 log=log,
                 jitter=jitter,
@@ -411,6 +413,7 @@ def _demo_processes(
                     str(out_dir),
                     "--recording-id",
                     recording_id,
+                    *(["--connect", args.connect] if args.connect else []),
                     "--idle-timeout",
                     "3",
                     *(["--config", str(args.config)] if args.config else []),
@@ -527,6 +530,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     add_config_argument(p)
     add_bus_arguments(p)
     add_bus_plan_argument(p)
+    add_connect_argument(p)
     p.add_argument(
         "--scenario",
         type=Path,

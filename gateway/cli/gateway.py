@@ -18,6 +18,7 @@ from gateway.cli._options import (
     add_bus_arguments,
     add_bus_plan_argument,
     add_config_argument,
+    add_connect_argument,
     add_idle_timeout_argument,
     add_log_arguments,
     add_monitor_arguments,
@@ -153,11 +154,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     p.add_argument("--design", type=Path, default=None, help="design artifact")
     p.add_argument("--thresholds", type=Path, default=None, help="thresholds file")
     p.add_argument("--record", default=None, help="directory for gateway_<N>.rrd")
-    p.add_argument(
-        "--connect",
-        default=None,
-        help="also stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy",
-    )
+    add_connect_argument(p)
     p.add_argument(
         "--recording-id",
         default="hil-fdi",

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from gateway.cli._options import (
     add_bus_arguments,
     add_config_argument,
+    add_connect_argument,
     add_monitor_arguments,
     monitor_config,
     open_bus,
@@ -84,6 +85,7 @@ def _do_replay(args: argparse.Namespace) -> int:
                 monitor=monitor,
                 record_dir=args.record,
                 recording_id=recording_id,
+                connect=args.connect,
             )
         with Shutdown() as stop:
             result = replay(
@@ -185,6 +187,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     p.add_argument(
         "--recording-id", default=None, help="Rerun recording id (default hil-fdi-replay-<LOG>)"
     )
+    add_connect_argument(p)
     p.add_argument(
         "--scenario",
         type=Path,

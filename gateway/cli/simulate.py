@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gateway.cli._options import add_config_argument, int_in
+from gateway.cli._options import add_config_argument, add_connect_argument, int_in
 from gateway.cli._output import OUTCOME_HEADERS, REPORTER, outcome_rows, table
 from gateway.errors import ConfigError
 from gateway.sim.outcome import Outcome, alarm_series, evaluate
@@ -86,8 +87,9 @@ def _do_simulate(args: argparse.Namespace) -> int:
 
     alarms = alarm_series(result, thresholds)
     figures = residual_figures(result, thresholds, scenario, out_dir)
-    rrd = record_simulation(
-        out_dir / "simulate.rrd",
+    rrd = out_dir / "simulate.rrd"
+    viewer = record_simulation(
+        rrd,
         f"simulate-{out_dir.name}",
         result.signals.t,
         result.positions[:, 0, :],
@@ -97,9 +99,12 @@ def _do_simulate(args: argparse.Namespace) -> int:
         {i: g.upper for i, g in thresholds.gateways.items()},
         {i: g.lower for i, g in thresholds.gateways.items()},
         {i: a[:, 0, :].astype(np.float64) for i, a in alarms.items()},
+        connect=args.connect,
     )
     print("\nfigures: " + ", ".join(str(p) for p in figures))
     print(f"recording: {rrd}  (open with: rerun {rrd})")
+    if viewer is not None:
+        print(f"simulate: {viewer}", file=sys.stderr)
     missed = [r for r in rows if r.onset is not None and not r.isolated]
     false_total = sum(r.false_alarms for r in rows) + sum(r.false_alarms for r in false_rows)
     if result.saturated:
@@ -159,4 +164,5 @@ def add_subparser(subparsers: Subparsers) -> None:
         default=None,
         help="where figures and the recording go (default runs/<time>-simulate)",
     )
+    add_connect_argument(p)
     p.set_defaults(func=_do_simulate)

@@ -92,6 +92,7 @@ def make_gateway_node(
             recording_id,
             path=None if record_dir is None else recording_path(record_dir, agent_id),
             connect=connect,
+            run={i: d.members for i, d in designs.items()},
         )
     return GatewayNode(
         codec,
@@ -124,6 +125,7 @@ def build_and_run(
     log: FrameLog | None = None,
     jitter: BusJitter | None = None,
     stop: threading.Event | None = None,
+    connect: str | None = None,
 ) -> HilRun:
     """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus.
 
@@ -151,6 +153,7 @@ def build_and_run(
             monitor=monitor,
             record_dir=record_dir,
             recording_id=recording_id,
+            connect=connect,
         )
         for i in system.agent_ids
     }

@@ -1,10 +1,14 @@
 """Rerun recordings: residuals, thresholds, decisions and positions on time and cycle axes.
 
 Every process of one run logs into its own ``.rrd`` with the same recording id, so
-``rerun <run dir>/*.rrd`` shows them as one recording. Series are sent as columns (one call per
-entity for a whole batch of cycles), never one call per scalar.
+``rerun <run dir>/*.rrd`` shows them as one recording, and sends the same layout of the whole
+run (:func:`run_layout`: per gateway its residuals against their thresholds and its verdict
+timelines, then positions, frame health, timing and the verdict changes as events). Series
+are sent as columns (one call per entity for a whole batch of cycles), never one call per
+scalar.
 
-A gateway's recording is pushed to its file at least once per second of bus time, so a node
+A gateway's recording is pushed to its file at least once per second of bus time (10 times a
+second with a viewer connected), so a node
 killed with SIGKILL (or a host that loses power) leaves all but its last second readable;
 a node started again never overwrites a recording (:func:`unused_path`). A viewer that cannot
 be reached (``--connect``) costs the loop at most ``VIEWER_WAIT`` per push and the shutdown
@@ -14,9 +18,10 @@ a few seconds, then its data is dropped with one line said; the file is complete
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 import rerun as rr
@@ -35,6 +40,7 @@ APPLICATION_ID = "hil-fdi"
 
 
 PUSH_SECONDS = 1.0  # bus time between two pushes of a gateway's recording to its file
+VIEWER_PUSH_SECONDS = 0.1  # the same with a viewer connected: it is updated 10 times a second
 VIEWER_WAIT = 0.01  # s a push waits for a viewer (--connect) before it goes on without it
 CLOSE_WAIT = 2.0  # s the last push waits for a viewer
 
@@ -55,26 +61,131 @@ def unused_path(path: Path) -> Path:
         return candidate
 
 
-def blueprint(agent_ids: Sequence[int], *, timing: bool = False) -> rrb.Blueprint:
-    """One panel per gateway agent: its residuals against their thresholds (and, with
-    ``timing``, a second one with its timing figures, ``/timing/agent_<i>``)."""
-    panels = [
-        rrb.TimeSeriesView(origin=f"/agent_{i}", name=f"Gateway {i}: residuals vs thresholds")
-        for i in agent_ids
-    ]
-    if timing:
-        panels += [
-            rrb.TimeSeriesView(origin=f"/timing/agent_{i}", name=f"Gateway {i}: timing (ms)")
-            for i in agent_ids
+# Verdict codes as the DBC names them (GW_Status State_A<q>), and their colours in the verdict
+# timelines: OK green, FAULT red, the states without a judgement grey, amber and violet.
+VERDICTS: Final = {
+    0: ("OK", 0x4CAF50FF),
+    1: ("FAULT", 0xE53935FF),
+    2: ("COMM_LOST", 0x9E9E9EFF),
+    3: ("NOT_READY", 0xFFB300FF),
+    4: ("DATA_INVALID", 0x8E24AAFF),
+    7: ("NOT_MONITORED", 0x616161FF),
+}
+# A colour per monitored agent (slot order), the same for its residual and its two thresholds.
+SERIES_COLOURS: Final = (0x1E88E5FF, 0xF4511EFF, 0x43A047FF, 0x8E24AAFF, 0xFDD835FF, 0x00ACC1FF)
+
+
+DIAGNOSIS_ENTITIES: Final = ("residual", "threshold_upper", "threshold_lower")
+
+
+@dataclass(frozen=True, slots=True)
+class ViewSpec:
+    """One view of the run's layout: a Rerun view class (``TimeSeries``, ``StateTimeline``,
+    ``TextLog``), its title, and the entities it shows (a path, or ``<path>/**`` for a path and
+    everything under it)."""
+
+    kind: str
+    name: str
+    contents: tuple[str, ...]
+
+
+def run_layout(
+    gateways: Mapping[int, Sequence[int]], *, live: bool
+) -> dict[str, list[list[ViewSpec]]]:
+    """The views of a whole run, by tab, a column per gateway (``gateways``: each gateway's
+    monitored agents).
+
+    ``Diagnosis``: per gateway its residuals against their thresholds (nothing else in that
+    view) over its verdict timeline per agent. Live (``demo``, the rig, ``replay``) also:
+    ``Positions and bus`` (per gateway the positions it received over its frame health:
+    received, missing, late, invalid per source, and bad frames) and ``Timing`` (SYNC-to-
+    position latency, deadline misses, SYNC period, fault-to-status). Offline (``simulate``):
+    ``Positions and faults``. ``Events``: every verdict change of every gateway, one line each.
+    """
+    diagnosis = [
+        [
+            ViewSpec(
+                "TimeSeries",
+                f"Gateway {i}: residuals vs thresholds",
+                tuple(f"/agent_{i}/{e}" for e in DIAGNOSIS_ENTITIES),
+            ),
+            ViewSpec("StateTimeline", f"Gateway {i}: verdicts", (f"/agent_{i}/verdict/**",)),
         ]
-    return rrb.Blueprint(rrb.Vertical(*panels), collapse_panels=True)
+        for i in sorted(gateways)
+    ]
+    tabs = {"Diagnosis": diagnosis}
+    if live:
+        tabs["Positions and bus"] = [
+            [
+                ViewSpec(
+                    "TimeSeries", f"Gateway {i}: positions received", (f"/agent_{i}/positions",)
+                ),
+                ViewSpec(
+                    "TimeSeries",
+                    f"Gateway {i}: frame health (received, missing, late, invalid)",
+                    (f"/agent_{i}/health/**", f"/agent_{i}/bad_frames"),
+                ),
+            ]
+            for i in sorted(gateways)
+        ]
+        tabs["Timing"] = [
+            [ViewSpec("TimeSeries", f"Gateway {i}: timing (ms)", (f"/timing/agent_{i}/**",))]
+            for i in sorted(gateways)
+        ]
+    else:
+        tabs["Positions and faults"] = [
+            [
+                ViewSpec("TimeSeries", "Positions", ("/positions",)),
+                ViewSpec("TimeSeries", "Injected faults", ("/faults",)),
+            ]
+        ]
+    tabs["Events"] = [[ViewSpec("TextLog", "Verdict changes", ("/events/**",))]]
+    return tabs
 
 
-def open_recording(path: Path, recording_id: str, agent_ids: Sequence[int]) -> rr.RecordingStream:
-    """A recording stream that writes to ``path`` (and carries the layout)."""
+_VIEW_CLASSES: Final = {
+    "TimeSeries": rrb.TimeSeriesView,
+    "StateTimeline": rrb.StateTimelineView,
+    "TextLog": rrb.TextLogView,
+}
+
+
+def blueprint(gateways: Mapping[int, Sequence[int]], *, live: bool) -> rrb.Blueprint:
+    """The Rerun blueprint of :func:`run_layout`. Every process of a run sends the same one, so
+    whichever of the run's files the viewer takes its layout from, it shows every gateway; on
+    the ``cycle`` timeline, the whole run in view (a time series and a state timeline show the
+    whole timeline unless told otherwise)."""
+    tabs = []
+    for tab, columns in run_layout(gateways, live=live).items():
+        views = [
+            rrb.Vertical(
+                *[
+                    _VIEW_CLASSES[v.kind](origin="/", contents=list(v.contents), name=v.name)
+                    for v in column
+                ]
+            )
+            for column in columns
+        ]
+        tabs.append(rrb.Horizontal(*views, name=tab))
+    return rrb.Blueprint(
+        rrb.Tabs(*tabs, active_tab=0), rrb.TimePanel(timeline="cycle"), collapse_panels=False
+    )
+
+
+def open_recording(
+    path: Path,
+    recording_id: str,
+    gateways: Mapping[int, Sequence[int]],
+    connect: str | None = None,
+) -> rr.RecordingStream:
+    """A recording stream that writes to ``path``, and to the viewer at ``connect`` when given
+    (and carries the offline layout)."""
     output_dir(path.parent, "recording directory")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-    rec.save(path, default_blueprint=blueprint(agent_ids))
+    sinks: list[rr.FileSink | rr.GrpcSink] = [rr.FileSink(str(path))]
+    if connect is not None:
+        sinks.append(rr.GrpcSink(connect))
+    rec.set_sinks(*sinks, default_blueprint=blueprint(gateways, live=False))
     return rec
 
 
@@ -105,6 +216,88 @@ def series_style(rec: rr.RecordingStream, entity: str, names: Sequence[str]) -> 
     rr.log(entity, rr.SeriesLines(names=list(names)), static=True, recording=rec)
 
 
+def diagnosis_style(rec: rr.RecordingStream, gateway: int, members: Sequence[int]) -> None:
+    """Names and colours of a gateway's residuals and thresholds (each agent's residual and
+    its two thresholds in one colour, the thresholds thinner; Rerun's series lines have no
+    dashes) and the named, coloured states of its verdict timelines."""
+    colours = np.array(
+        [SERIES_COLOURS[m % len(SERIES_COLOURS)] for m in range(len(members))], dtype=np.uint32
+    )
+    base = f"/agent_{gateway}"
+    for entity, what, width in (
+        ("residual", "r", 2.0),
+        ("threshold_upper", "upper threshold", 1.0),
+        ("threshold_lower", "lower threshold", 1.0),
+    ):
+        rr.log(
+            f"{base}/{entity}",
+            rr.SeriesLines(
+                names=[f"{what}, agent {j}" for j in members],
+                colors=colours,
+                widths=[width] * len(members),
+            ),
+            static=True,
+            recording=rec,
+        )
+    configuration = rr.StateConfiguration(
+        values=[name for name, _ in VERDICTS.values()],
+        labels=[name for name, _ in VERDICTS.values()],
+        colors=np.array([colour for _, colour in VERDICTS.values()], dtype=np.uint32),
+    )
+    for j in members:
+        rr.log(f"{base}/verdict/agent_{j}", configuration, static=True, recording=rec)
+
+
+Indexes = Callable[[NDArray[np.int64]], list[rr.TimeColumn]]
+"""The time columns of some rows of a batch (their positions in it)."""
+
+
+def send_verdicts(
+    rec: rr.RecordingStream,
+    gateway: int,
+    members: Sequence[int],
+    states: NDArray[np.int64],
+    before: NDArray[np.int64] | None,
+    indexes: Indexes,
+) -> NDArray[np.int64]:
+    """A batch of a gateway's verdict codes (``(rows, members)``) as state changes: per agent
+    its timeline ``/agent_<i>/verdict/agent_<j>`` gets a row where the verdict differs from the
+    row before (``before``: the last row of the batch before; None: the first batch), and
+    ``/events/gateway_<i>`` a line per change. Returns the batch's last row."""
+    if states.shape[0] == 0:
+        assert before is not None
+        return before
+    previous = np.vstack([states[:1] * 0 - 1 if before is None else before[None, :], states[:-1]])
+    changed = states != previous
+    names = {code: name for code, (name, _) in VERDICTS.items()}
+    base = f"/agent_{gateway}"
+    for m, j in enumerate(members):
+        rows = np.flatnonzero(changed[:, m])
+        if rows.size:
+            rr.send_columns(
+                f"{base}/verdict/agent_{j}",
+                indexes=indexes(rows),
+                columns=rr.StateChange.columns(
+                    state=[names.get(int(c), str(int(c))) for c in states[rows, m]]
+                ),
+                recording=rec,
+            )
+    changes, slots = np.nonzero(changed)
+    if changes.size:
+        lines = [
+            f"gateway {gateway}: agent {members[int(m)]}"
+            f" {names.get(int(previous[r, m]), '-')} -> {names.get(int(states[r, m]))}"
+            for r, m in zip(changes, slots, strict=True)
+        ]
+        rr.send_columns(
+            f"/events/gateway_{gateway}",
+            indexes=indexes(changes.astype(np.int64)),
+            columns=rr.TextLog.columns(text=lines, level=["INFO"] * len(lines)),
+            recording=rec,
+        )
+    return np.asarray(states[-1])
+
+
 def record_simulation(
     path: Path,
     recording_id: str,
@@ -116,29 +309,45 @@ def record_simulation(
     upper: dict[int, FloatArray],
     lower: dict[int, FloatArray],
     alarms: dict[int, FloatArray],
-) -> Path:
-    """An offline run as a recording (arrays are ``(cycles, width)`` for one run)."""
-    rec = open_recording(path, recording_id, sorted(residuals))
+    connect: str | None = None,
+) -> str | None:
+    """An offline run as a recording (arrays are ``(cycles, width)`` for one run) in ``path``,
+    in the offline layout of :func:`run_layout`; the verdicts are the alarms (FAULT while
+    raised). With ``connect``, also sent to that viewer: what went wrong with it, if anything
+    (the file is complete all the same)."""
+    rec = open_recording(path, recording_id, members, connect)
     cycles = np.arange(t.shape[0])
     agent_count = positions.shape[1]
     send_series(rec, "/positions", t, cycles, positions)
     send_series(rec, "/faults", t, cycles, faults)
     series_style(rec, "/positions", [f"y_{j + 1}" for j in range(agent_count)])
+    series_style(rec, "/faults", [f"f_{j + 1}" for j in range(agent_count)])
     ends = np.array([t[0], t[-1]])
     end_cycles = np.array([0, t.shape[0] - 1])
+
+    def indexes(rows: NDArray[np.int64]) -> list[rr.TimeColumn]:
+        return [
+            rr.TimeColumn("time", duration=np.asarray(t, dtype=np.float64)[rows]),
+            rr.TimeColumn("cycle", sequence=cycles[rows]),
+        ]
+
     for i, r in residuals.items():
-        names = [f"agent {j}" for j in members[i]]
+        diagnosis_style(rec, i, members[i])
         send_series(rec, f"/agent_{i}/residual", t, cycles, r)
-        series_style(rec, f"/agent_{i}/residual", [f"r ({n})" for n in names])
         send_series(
             rec, f"/agent_{i}/threshold_upper", ends, end_cycles, np.vstack([upper[i], upper[i]])
         )
         send_series(
             rec, f"/agent_{i}/threshold_lower", ends, end_cycles, np.vstack([lower[i], lower[i]])
         )
-        send_series(rec, f"/decisions/agent_{i}/alarm", t, cycles, alarms[i].astype(np.float64))
-    rec.flush()
-    return path
+        send_verdicts(rec, i, members[i], np.asarray(alarms[i] > 0, dtype=np.int64), None, indexes)
+    note = None
+    try:
+        rec.flush(timeout_sec=CLOSE_WAIT if connect is not None else 1e9)
+    except RuntimeError:  # the SDK's "Flush timed out": the viewer is slow or absent
+        note = f"the viewer at {connect} did not take the recording; the file {path} is complete"
+    rec.disconnect()
+    return note
 
 
 SLOW_EVERY = 10  # cycles between two rows of the slowly changing entities (the status period)
@@ -149,8 +358,10 @@ class GatewayRecorder:
 
     Entities (under ``/agent_<i>``): ``positions``, ``z``, ``residual``, ``threshold_upper``,
     ``threshold_lower``, ``state`` (verdict codes, see the DBC; ``FAULT`` is the confirmed
-    state), ``test_failed`` (1 where the per-cycle decision failed), ``health/<source>`` (frames
-    received, missing, late, invalid) and ``bad_frames``; timelines ``cycle`` and
+    state), ``verdict/agent_<j>`` (the same as named state changes, a row per change, and a
+    line per change under ``/events/gateway_<i>``), ``test_failed`` (1 where the per-cycle
+    decision failed), ``health/<source>`` (frames received, missing, late, invalid) and
+    ``bad_frames``; timelines ``cycle`` and
     ``bus_time`` (the SYNC frame's bus timestamp). Thresholds, health and bad frames are
     sampled every ``SLOW_EVERY`` cycles (they change slowly), the rest every cycle.
 
@@ -172,7 +383,10 @@ class GatewayRecorder:
         path: Path | None = None,
         connect: str | None = None,
         batch: int = 1000,
+        run: Mapping[int, Sequence[int]] | None = None,
     ) -> None:
+        """``run``: every gateway of the run and the agents it monitors, for the layout (which
+        every process of the run sends alike); None: this gateway alone."""
         if path is None and connect is None:
             raise ValueError("GatewayRecorder: expected a file path, a viewer URL or both")
         self.agent = agent_id
@@ -185,12 +399,15 @@ class GatewayRecorder:
             sinks.append(rr.FileSink(str(path)))
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint([agent_id], timing=True))
+        layout = run if run is not None else {agent_id: self.members}
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint(layout, live=True))
         self.path = path  # the file written (a new one per start)
         self.connect = connect
         self.viewer_behind = 0  # pushes that did not reach the viewer in VIEWER_WAIT
+        self.pushes = 0  # pushes to the sinks (file, viewer) so far
         self.batch = batch
         self._pushed_at = -np.inf  # bus time of the last push
+        self._push_every = PUSH_SECONDS if connect is None else VIEWER_PUSH_SECONDS
         self.upper = np.asarray(upper, dtype=np.float64)
         self.lower = np.asarray(lower, dtype=np.float64)
         self._rows: dict[str, list[FloatArray]] = {}
@@ -203,9 +420,11 @@ class GatewayRecorder:
         self._slow_cycles: list[int] = []
         self._slow_times: list[float] = []
         self.samples = 0
+        self._verdicts: NDArray[np.int64] | None = None  # the last row of verdicts sent
         base = f"/agent_{agent_id}"
         names = [f"agent {j}" for j in self.members]
-        for entity in ("residual", "z", "positions", "state", "test_failed"):
+        diagnosis_style(self.rec, agent_id, self.members)
+        for entity in ("z", "positions", "state", "test_failed"):
             series_style(self.rec, f"{base}/{entity}", names)
         timing = f"/timing/agent_{agent_id}"
         for j in self.members:
@@ -236,7 +455,10 @@ class GatewayRecorder:
                 )
             slow.setdefault("bad_frames", []).append(np.array([float(counters.bad_total())]))
         self.samples += 1
-        if len(self._cycles) >= self.batch or report.timestamp >= self._pushed_at + PUSH_SECONDS:
+        if (
+            len(self._cycles) >= self.batch
+            or report.timestamp >= self._pushed_at + self._push_every
+        ):
             self.flush()
             self._push(VIEWER_WAIT)
             if np.isfinite(report.timestamp):
@@ -277,6 +499,21 @@ class GatewayRecorder:
             bits = np.array(self._failed, dtype=np.int64)[:, None] >> self._bit_index & 1
             self._rows["test_failed"] = list(bits.astype(np.float64))
             self._failed = []
+        if self._cycles:
+            cycles = np.array(self._cycles, dtype=np.int64)
+            times = np.array(self._times, dtype=np.float64)
+            times = np.where(np.isfinite(times), times, 0.0)
+
+            def indexes(rows: NDArray[np.int64]) -> list[rr.TimeColumn]:
+                return [
+                    rr.TimeColumn("cycle", sequence=cycles[rows]),
+                    rr.TimeColumn("bus_time", timestamp=times[rows]),
+                ]
+
+            states = np.array(self._rows["state"], dtype=np.int64)
+            self._verdicts = send_verdicts(
+                self.rec, self.agent, self.members, states, self._verdicts, indexes
+            )
         self._send(self._cycles, self._times, self._rows)
         self._send(self._slow_cycles, self._slow_times, self._slow)
         self._rows, self._cycles, self._times = {}, [], []
@@ -306,6 +543,7 @@ class GatewayRecorder:
     def _push(self, viewer_wait: float) -> bool:
         """What was sent, to the file (complete) and the viewer (as far as it takes in
         ``viewer_wait``); False when the viewer did not take it all."""
+        self.pushes += 1
         try:
             self.rec.flush(timeout_sec=viewer_wait if self.connect is not None else 1e9)
         except RuntimeError:  # the SDK's "Flush timed out": the viewer is slow or absent

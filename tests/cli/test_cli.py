@@ -61,6 +61,10 @@ def test_every_hil_subcommand_explains_itself(capsys: pytest.CaptureFixture[str]
         assert exc.value.code == 0
         out = capsys.readouterr().out
         assert "--interface" in out or command == "bench"
+    for command in ("gateway", "demo", "replay", "simulate"):  # every command that records
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert "--connect URL" in capsys.readouterr().out, command
 
 
 def test_demo_on_the_embedded_bus_prints_the_table(
