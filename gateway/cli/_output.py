@@ -4,16 +4,21 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TextIO
 
+import can
 import numpy as np
 
+from gateway.bus.codec import FrameCodec
+from gateway.bus.frames import CommandFrame, StatusFrame
+from gateway.bus.protocol import AgentState
+from gateway.errors import FrameError
 from gateway.fdi.telemetry import FaultEpisode, LatencyStats, SyncSummary, TimingSummary
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import StatusObserver
-from gateway.runtime.rig import bus_outcomes
+from gateway.runtime.rig import bus_outcomes, status_history
 from gateway.sim.bus_faults import BusFaultRule, RuleCounts
 from gateway.sim.outcome import Outcome
 from gateway.sim.scenario import Scenario, Signals
@@ -189,6 +194,119 @@ def bus_diagnosis(
         return table(OUTCOME_HEADERS, outcome_rows(rows)), verdict, 1
     verdict = "every fault detected and isolated by every gateway that monitors it; no false alarm"
     return table(OUTCOME_HEADERS, outcome_rows(rows)), verdict, 0
+
+
+# --- while a run goes on: its events, a status line; after a failure: why --------------------
+
+_NO_JUDGEMENT = (AgentState.COMM_LOST, AgentState.NOT_READY, AgentState.DATA_INVALID)
+
+
+class VerdictEvents:
+    """Watches the bus (a listener: :meth:`on_message`) and says, as they happen, one line per
+    verdict change of any gateway (``cycle 2,008 (2.008 s): gateway 1: agent 1 OK -> FAULT``)
+    and every ``every`` seconds a status line: the cycle the SYNC has reached, bus time
+    against wall time (the real-time factor) and the changes so far. Decodes only the SYNC
+    and the status frames; never answers."""
+
+    def __init__(
+        self,
+        codec: FrameCodec,
+        period: float,
+        label: str = "demo",
+        stream: TextIO | None = None,
+        every: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.codec = codec
+        self.period = period
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.every = every
+        self.clock = clock
+        self.changes = 0
+        self._sync = codec.frame_id("command")
+        self._status = {codec.frame_id("status", g): g for g in codec.agents}
+        self._cycle: int | None = None  # the SYNC's, unwrapped
+        self._states: dict[int, Mapping[int, AgentState]] = {}
+        self._started = clock()
+        self._said = self._started
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        gateway = self._status.get(msg.arbitration_id)
+        if msg.arbitration_id != self._sync and gateway is None:
+            return []
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError:
+            return []
+        counter = self.codec.counters.cycle
+        if isinstance(frame, CommandFrame):
+            now = self.clock()
+            if self._cycle is None:  # the loop starts: wall time counts from here
+                self._started = self._said = now - frame.cycle * self.period
+            self._cycle = counter.unwrap(frame.cycle, self._cycle)
+            if now - self._said >= self.every:
+                self._said = now
+                self.say(self.status_line(now))
+        elif isinstance(frame, StatusFrame) and gateway is not None:
+            before = self._states.get(gateway)
+            cycle = counter.unwrap(frame.cycle, self._cycle)
+            for j, state in frame.states.items():
+                was = None if before is None else before.get(j)
+                if state is AgentState.NOT_MONITORED or state is was:
+                    continue
+                if was is None and state is AgentState.NOT_READY:
+                    continue  # every gateway starts so: not news
+                self.changes += 1
+                self.say(
+                    f"cycle {cycle:,} ({cycle * self.period:.3f} s): gateway {gateway}:"
+                    f" agent {j} {'-' if was is None else was.name} -> {state.name}"
+                )
+            self._states[gateway] = frame.states
+        return []
+
+    def status_line(self, now: float) -> str:
+        wall = now - self._started
+        bus = 0.0 if self._cycle is None else self._cycle * self.period
+        factor = f"{bus / wall:.2f}x real time" if wall > 0 else "-"
+        return (
+            f"{self.label}: cycle {self._cycle or 0:,}, {bus:.1f} s of bus time in"
+            f" {wall:.1f} s ({factor}), {self.changes} verdict changes"
+        )
+
+    def say(self, line: str) -> None:
+        if self.stream.isatty():  # over a progress bar drawn in place
+            line = "\r" + line.ljust(80)
+        self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+def failure_causes(
+    system: SystemConfig, observer: StatusObserver, cycles: int, logs: Path | None = None
+) -> list[str]:
+    """Why a run's diagnosis may have failed, per gateway: the cycles each monitored agent
+    spent in a state without a judgement (COMM_LOST: frames missing; NOT_READY: waiting after
+    a gap or a join; DATA_INVALID: bad frames), from its status frames on the bus, and where
+    its node's log is (``logs``: the directory of the node logs, None: no such log)."""
+    lines = []
+    for i in system.agent_ids:
+        history = status_history(observer, i, cycles)
+        parts = []
+        for j in sorted(system.topology.monitored(i)):
+            states = history[:, j - 1]
+            if not (states >= 0).any():
+                parts.append(f"agent {j}: no status frame")
+                continue
+            counts = [
+                f"{s.name} {n:,} cycles ({n * system.frame_period:.2f} s)"
+                for s in _NO_JUDGEMENT
+                if (n := int(np.count_nonzero(states == s)))
+            ]
+            if counts:
+                parts.append(f"agent {j}: " + ", ".join(counts))
+        where = "" if logs is None else f"; its log: {logs / f'gateway_{i}.log'}"
+        lines.append(f"gateway {i}: " + ("; ".join(parts) or "every verdict judged") + where)
+    return lines
 
 
 # --- timing ------------------------------------------------------------------------------------

@@ -34,8 +34,10 @@ from gateway.cli._options import (
 from gateway.cli._output import (
     REPORTER,
     ProgressLine,
+    VerdictEvents,
     bus_diagnosis,
     bus_fault_table,
+    failure_causes,
     timing_table,
 )
 from gateway.errors import ConfigError
@@ -172,6 +174,7 @@ def _print_summary(
     jitter: str | None = None,
     timing: str | None = None,
     bus_faults: Sequence[RuleCounts] = (),
+    logs: Path | None = None,
 ) -> int:
     outcome_table, verdict, code = bus_diagnosis(system, observer, signals, cycles)
     print(
@@ -201,6 +204,10 @@ def _print_summary(
     if timing is not None:
         print(f"\n{timing}")
     print(verdict)
+    if code:
+        print("what each gateway could not judge, from its status frames on the bus:")
+        for line in failure_causes(system, observer, cycles, logs):
+            print(f"  {line}")
     return code
 
 
@@ -274,7 +281,9 @@ def _run_demo(
             progress = ProgressLine(
                 f"demo on the embedded virtual bus ({scenario.duration:g} s{note})"
             )
-            watcher = TimingWatcher(FrameCodec(agents=system.agent_ids), system.frame_period)
+            codec = FrameCodec(agents=system.agent_ids)
+            watcher = TimingWatcher(codec, system.frame_period)
+            events = VerdictEvents(codec, system.frame_period)
             run = build_and_run(
                 system,
                 designs,
@@ -286,7 +295,7 @@ def _run_demo(
                 progress=progress.update,
                 log=log,
                 jitter=jitter,
-                listeners=[watcher],
+                listeners=[watcher, events],
                 stop=stop,
             )
             if stop.is_set():
@@ -394,6 +403,7 @@ def _demo_processes(
     codec = FrameCodec(agents=system.agent_ids)
     observer = StatusObserver(codec)
     watcher = TimingWatcher(codec, system.frame_period)
+    events = VerdictEvents(codec, system.frame_period)
     bus = open_bus(args)
     try:
         for group in _processes(system.agent_ids, args.group_gateways):
@@ -445,6 +455,7 @@ def _demo_processes(
                 return
             observer.on_message(msg)
             watcher.on_message(msg)
+            events.on_message(msg)
             if log is not None:
                 log(msg)
 
@@ -492,6 +503,7 @@ def _demo_processes(
         timing=_watcher_timing(
             watcher, _gateway_faults(out_dir, system.agent_ids), out_dir, LIVE_CLOCK
         ),
+        logs=logs,
     )
     return code or (1 if failed else 0)
 

@@ -77,9 +77,13 @@ def test_demo_on_the_embedded_bus_prints_the_table(
     )
     monkeypatch.chdir(tmp_path)  # artifacts/ and runs/ are made here
     code = main(["demo", "--scenario", str(scenario), "--out-dir", str(tmp_path / "run")])
-    out = capsys.readouterr().out
+    out, err = capsys.readouterr()
     # Agent 2's fault is found by all three gateways; nothing else is blamed.
     assert code == 0, out
+    # Said as it happened: each gateway's FAULT, a few cycles after the onset (cycle 1,000).
+    raised = [line for line in err.splitlines() if "agent 2 OK -> FAULT" in line]
+    assert [line.split(": ")[1] for line in raised] == ["gateway 1", "gateway 2", "gateway 3"]
+    assert all(line.startswith("cycle 1,0") for line in raised), raised
     assert out.count("yes") == 3
     assert "no false alarm" in out
     assert sorted(p.name for p in (tmp_path / "run").glob("*.rrd")) == [
@@ -95,6 +99,28 @@ def test_demo_on_the_embedded_bus_prints_the_table(
     for i in (1, 2, 3):
         faults = json.loads((run / f"gateway_{i}_timing.json").read_text())["faults"]
         assert [e["agent"] for e in faults] == [2]
+
+
+def test_a_failed_demo_says_what_each_gateway_could_not_judge(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Most position frames dropped: the fault is missed, and the summary says why (agents
+    COMM_LOST for most of the run, per gateway) instead of only counting the misses."""
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(
+        "name: lossy\nduration: 2.0\nseed: 3\n"
+        "faults:\n  - {agent: 2, kind: step, onset: 1.0, size: 0.3}\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    argv = ["demo", "--scenario", str(scenario), "--out-dir", "run", "--drop", "0.9", "--no-log"]
+    code = main(argv)
+    out = capsys.readouterr().out
+    assert code == 1, out
+    assert "DIAGNOSIS FAILED" in out
+    why = out.split("what each gateway could not judge, from its status frames on the bus:")[1]
+    lines = why.strip().splitlines()
+    assert [line.split(":")[0].strip() for line in lines] == ["gateway 1", "gateway 2", "gateway 3"]
+    assert all("COMM_LOST" in line for line in lines), lines
 
 
 def test_bench_prints_its_figures(
