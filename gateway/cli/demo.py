@@ -238,6 +238,15 @@ def _do_demo(args: argparse.Namespace) -> int:
     out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-demo")
     output_dir(out_dir, "output directory (--out-dir)")
     recording_id = f"hil-fdi-{uuid.uuid4()}"
+    from gateway.store.recording import record_scenario  # noqa: PLC0415 (rerun: slow import)
+
+    record_scenario(  # the fault onsets, as events beside the gateways' recordings
+        out_dir / "scenario.rrd",
+        recording_id,
+        {i: d.members for i, d in designs.items()},
+        scenario.faults,
+        system.frame_period,
+    )
     log = None if args.no_log else open_log(args.log or out_dir / "bus.log", args.log_max_bytes)
     started = time.perf_counter()
     # SIGINT/SIGTERM from here on stop the run (the nodes too), and the summary covers the

@@ -72,6 +72,16 @@ def _do_replay(args: argparse.Namespace) -> int:
     if args.record:
         output_dir(args.record, "recording directory (--record)")
     recording_id = args.recording_id or f"hil-fdi-replay-{source.stem}"
+    if args.record and scenario is not None:
+        from gateway.store.recording import record_scenario  # noqa: PLC0415 (rerun)
+
+        record_scenario(  # the fault onsets, as events beside the gateways' recordings
+            args.record / "scenario.rrd",
+            recording_id,
+            {i: d.members for i, d in designs.items()},
+            scenario.faults,
+            system.frame_period,
+        )
     monitor = monitor_config(args, system.frame_period)
     log = open_log(out)
     gateways = {}

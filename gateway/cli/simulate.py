@@ -100,6 +100,7 @@ def _do_simulate(args: argparse.Namespace) -> int:
         {i: g.lower for i, g in thresholds.gateways.items()},
         {i: a[:, 0, :].astype(np.float64) for i, a in alarms.items()},
         connect=args.connect,
+        scenario_faults=scenario.faults,
     )
     print("\nfigures: " + ", ".join(str(p) for p in figures))
     print(f"recording: {rrd}  (open with: rerun {rrd})")

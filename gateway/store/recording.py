@@ -29,6 +29,7 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from gateway.model.agents import FloatArray
+from gateway.sim.scenario import FaultSpec
 from gateway.store.artifacts import output_dir
 
 if TYPE_CHECKING:
@@ -298,6 +299,46 @@ def send_verdicts(
     return np.asarray(states[-1])
 
 
+def send_fault_marks(rec: rr.RecordingStream, faults: Sequence[FaultSpec], period: float) -> None:
+    """The scenario's faults as events on the ``cycle`` timeline, under ``/events/scenario``: a
+    line at each onset (``scenario: agent 1 step 0.3 begins``) and at each end."""
+    marks: list[tuple[int, str]] = []
+    for f in faults:
+        what = f"scenario: agent {f.agent} {f.kind} {f.size:g}"
+        marks.append((round(f.onset / period), f"{what} begins"))
+        if f.end is not None:
+            marks.append((round(f.end / period), f"{what} ends"))
+    if not marks:
+        return
+    marks.sort()
+    rr.send_columns(
+        "/events/scenario",
+        indexes=[rr.TimeColumn("cycle", sequence=np.array([c for c, _ in marks], dtype=np.int64))],
+        columns=rr.TextLog.columns(text=[m for _, m in marks], level=["WARN"] * len(marks)),
+        recording=rec,
+    )
+
+
+def record_scenario(
+    path: Path,
+    recording_id: str,
+    gateways: Mapping[int, Sequence[int]],
+    faults: Sequence[FaultSpec],
+    period: float,
+) -> Path:
+    """The fault onsets and ends of a live run's scenario (:func:`send_fault_marks`), in a file
+    of their own beside the gateways' (same recording id, same layout), so the run's events
+    show when each fault came."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    output_dir(path.parent, "recording directory")
+    path = unused_path(path)
+    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=blueprint(gateways, live=True))
+    send_fault_marks(rec, faults, period)
+    rec.flush(timeout_sec=1e9)
+    rec.disconnect()
+    return path
+
+
 def record_simulation(
     path: Path,
     recording_id: str,
@@ -310,6 +351,7 @@ def record_simulation(
     lower: dict[int, FloatArray],
     alarms: dict[int, FloatArray],
     connect: str | None = None,
+    scenario_faults: Sequence[FaultSpec] = (),
 ) -> str | None:
     """An offline run as a recording (arrays are ``(cycles, width)`` for one run) in ``path``,
     in the offline layout of :func:`run_layout`; the verdicts are the alarms (FAULT while
@@ -324,6 +366,8 @@ def record_simulation(
     series_style(rec, "/faults", [f"f_{j + 1}" for j in range(agent_count)])
     ends = np.array([t[0], t[-1]])
     end_cycles = np.array([0, t.shape[0] - 1])
+    if t.shape[0] > 1:
+        send_fault_marks(rec, scenario_faults, float(t[1] - t[0]))
 
     def indexes(rows: NDArray[np.int64]) -> list[rr.TimeColumn]:
         return [

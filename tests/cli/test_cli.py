@@ -90,6 +90,7 @@ def test_demo_on_the_embedded_bus_prints_the_table(
         "gateway_1.rrd",
         "gateway_2.rrd",
         "gateway_3.rrd",
+        "scenario.rrd",  # the fault onsets, as events
     ]
     # The timing table (synthetic bus clock, said so) and its JSON files.
     assert "timing as the bus watcher saw it (synthetic timestamps" in out

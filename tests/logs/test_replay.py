@@ -140,6 +140,10 @@ def test_replayed_status_frames_equal_the_live_ones_cycle_for_cycle(
             if chunk.entity_path == f"/agent_{i}/residual" and not chunk.is_static
         )
         assert rows == 4000
+    # With --scenario, the fault onsets beside them, as events of the same recording.
+    reader = RrdReader(tmp_path / "rrd" / "scenario.rrd")
+    assert [r.recording_id for r in reader.recordings()] == [f"hil-fdi-replay-{recorded.log.stem}"]
+    assert {str(c.entity_path) for c in reader.stream()} >= {"/events/scenario"}
 
 
 def test_a_replay_can_use_other_thresholds(

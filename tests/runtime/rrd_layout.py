@@ -84,3 +84,18 @@ def state_changes(path: Path, entity: str) -> list[tuple[int, str]]:
         states = batch.column(names.index("StateChange:state")).to_pylist()
         out += [(c, s[0]) for c, s in zip(cycles, states, strict=True)]
     return sorted(out)
+
+
+def text_lines(path: Path, entity: str) -> list[tuple[int, str]]:
+    """``(cycle, text)`` of the ``TextLog`` rows of ``entity``, in cycle order (stable)."""
+    reader = RrdReader(path)
+    out = []
+    for chunk in reader.stream():
+        if str(chunk.entity_path) != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        cycles = batch.column(names.index("cycle")).to_pylist()
+        texts = batch.column(names.index("TextLog:text")).to_pylist()
+        out += [(c, t[0]) for c, t in zip(cycles, texts, strict=True)]
+    return sorted(out, key=lambda row: row[0])

@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
-from rrd_layout import entities, shown, state_changes, views
+from rrd_layout import entities, shown, state_changes, text_lines, views
 
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.runtime.rig import build_and_run
 from gateway.sim.scenario import FaultSpec, Scenario
-from gateway.store.recording import record_simulation
+from gateway.store.recording import record_scenario, record_simulation
 from gateway.synthesis.design import FilterDesign
 
 SCENARIO = Scenario(
@@ -116,6 +116,10 @@ def test_the_simulation_recording_has_the_offline_views_each_showing_its_entitie
         {i: np.ones(len(m)) for i, m in members.items()},
         {i: -np.ones(len(m)) for i, m in members.items()},
         alarms,
+        scenario_faults=(
+            FaultSpec(agent=1, kind="step", onset=0.12, size=0.3),
+            FaultSpec(agent=2, kind="jam", onset=0.05, size=0.0, end=0.15),
+        ),
     )
     logged = entities(path)
     expected = {
@@ -135,7 +139,10 @@ def test_the_simulation_recording_has_the_offline_views_each_showing_its_entitie
         },
         "Positions": ("TimeSeries", {"/positions"}),
         "Injected faults": ("TimeSeries", {"/faults"}),
-        "Verdict changes": ("TextLog", {f"/events/gateway_{i}" for i in members}),
+        "Verdict changes": (
+            "TextLog",
+            {f"/events/gateway_{i}" for i in members} | {"/events/scenario"},
+        ),
     }
     layout = views(path)
     assert set(layout) == set(expected)
@@ -143,6 +150,27 @@ def test_the_simulation_recording_has_the_offline_views_each_showing_its_entitie
         assert (kind, shown(query, logged)) == expected[name], name
     assert state_changes(path, "/agent_1/verdict/agent_1") == [(0, "OK"), (120, "FAULT")]
     assert state_changes(path, "/agent_3/verdict/agent_3") == [(0, "OK")]
+    assert text_lines(path, "/events/scenario") == [
+        (50, "scenario: agent 2 jam 0 begins"),
+        (120, "scenario: agent 1 step 0.3 begins"),
+        (150, "scenario: agent 2 jam 0 ends"),
+    ]
+    assert text_lines(path, "/events/gateway_1") == [
+        (0, "gateway 1: agent 1 - -> OK"),
+        (0, "gateway 1: agent 2 - -> OK"),
+        (0, "gateway 1: agent 3 - -> OK"),
+        (120, "gateway 1: agent 1 OK -> FAULT"),
+    ]
+
+
+def test_a_live_runs_scenario_file_marks_its_fault_onsets_in_the_runs_layout(
+    tmp_path: Path,
+) -> None:
+    members = {1: (1, 2, 3), 2: (1, 2, 3), 3: (1, 2, 3)}
+    faults = (FaultSpec(agent=3, kind="ramp", onset=35.0, size=0.3),)
+    path = record_scenario(tmp_path / "scenario.rrd", "run", members, faults, 0.001)
+    assert text_lines(path, "/events/scenario") == [(35_000, "scenario: agent 3 ramp 0.3 begins")]
+    assert set(views(path)) == set(expected_live_views(members))  # the gateways' layout
 
 
 @pytest.mark.parametrize(
