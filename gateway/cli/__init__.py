@@ -14,6 +14,7 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   replay     diagnose a recorded bus log offline, or play it onto a bus
   inject     fault injector: drop, delay, duplicate, corrupt, replace, flood frames on a bus
   arbiter    k-of-n consensus of the gateways' verdicts (FDI_Consensus frames)
+  monitor    live terminal view of the rig from the bus or a bus log (only listens)
   bench      the gateway's cost per cycle and the frame rate it sustains
   soak       hours of the fault-free gateway path, every FAULT counted
 
@@ -43,6 +44,7 @@ from gateway.cli import (
     fcc,
     gateway,
     inject,
+    monitor,
     replay,
     simulate,
     soak,
@@ -73,6 +75,7 @@ COMMANDS: tuple[Command, ...] = (
     replay,
     inject,
     arbiter,
+    monitor,
     bench,
     soak,
 )

@@ -55,7 +55,7 @@ def test_design_writes_a_verified_artifact(
 
 
 def test_every_hil_subcommand_explains_itself(capsys: pytest.CaptureFixture[str]) -> None:
-    for command in ("fcc", "ecu", "gateway", "arbiter", "demo", "replay", "bench"):
+    for command in ("fcc", "ecu", "gateway", "arbiter", "demo", "replay", "monitor", "bench"):
         with pytest.raises(SystemExit) as exc:
             main([command, "--help"])
         assert exc.value.code == 0

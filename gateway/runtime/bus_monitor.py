@@ -1,0 +1,186 @@
+"""What ``hil-fdi monitor`` shows, from the frames on the bus alone: it only listens.
+
+:class:`BusMonitor` takes every frame (live or from a log: its clock is the frames'
+timestamps) and keeps, per gateway and agent, the verdict of the newest ``GW_Status`` frame
+and when it last changed; per source (the FCC's SYNC, each ECU, each gateway) the frames seen,
+the alive-counter jumps (frames missing), the position frames that answered an older SYNC
+(late), the frames that failed their CRC and those malformed otherwise; the SYNC's cycle and
+age; the bus load of what it saw; and the newest verdict changes as events.
+:meth:`BusMonitor.snapshot` gives all of it as frozen values for a view to draw.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import can
+
+from gateway.bus.codec import FrameCodec
+from gateway.bus.frames import BadFrameError, CommandFrame, PositionFrame, StatusFrame
+from gateway.bus.load import frame_bits
+from gateway.bus.protocol import AgentState
+from gateway.errors import FrameError
+
+EVENTS = 12  # verdict changes kept for the view
+
+
+@dataclass(frozen=True, slots=True)
+class SourceHealth:
+    """One source's frames: ``rate`` per second since the snapshot before."""
+
+    name: str
+    frames: int
+    rate: float
+    missing: int
+    late: int
+    crc: int
+    malformed: int
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    """A gateway's newest verdict about an agent, and how long it has held (s)."""
+
+    state: AgentState
+    held: float
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorSnapshot:
+    """Everything the monitor shows at bus time ``now``."""
+
+    now: float
+    sync_cycle: int | None  # the SYNC's cycle, unwrapped (None: no SYNC yet)
+    sync_age: float | None  # s since the newest SYNC
+    frames_per_second: float
+    load: tuple[float, float]  # of the bitrate: without stuff bits, worst case
+    verdicts: dict[tuple[int, int], Verdict]  # (gateway, agent)
+    sources: tuple[SourceHealth, ...]
+    foreign: int  # frames of ids not ours
+    events: tuple[str, ...]
+
+
+@dataclass(slots=True)
+class _Count:
+    frames: int = 0
+    missing: int = 0
+    late: int = 0
+    crc: int = 0
+    malformed: int = 0
+    alive: int | None = None
+    at_snapshot: int = 0
+
+
+class BusMonitor:
+    """The monitor's state over the frames of ``codec`` (see the module docstring)."""
+
+    def __init__(self, codec: FrameCodec, period: float, bitrate: int = 1_000_000) -> None:
+        self.codec = codec
+        self.period = period
+        self.bitrate = bitrate
+        self._sources: dict[int, tuple[str, _Count]] = {
+            codec.frame_id("command"): ("SYNC", _Count())
+        }
+        for j in codec.agents:
+            self._sources[codec.frame_id("position", j)] = (f"ECU {j}", _Count())
+        for g in codec.agents:
+            self._sources[codec.frame_id("status", g)] = (f"gateway {g}", _Count())
+        self._others = frozenset(codec.frame_ids) - frozenset(self._sources)
+        self.foreign = 0
+        self._cycle: int | None = None
+        self._sync_at: float | None = None
+        self._now: float | None = None
+        self._start: float | None = None
+        self._total = 0
+        self._snapshot_at: float | None = None
+        self._total_at_snapshot = 0
+        self._verdicts: dict[tuple[int, int], tuple[AgentState, float]] = {}
+        self._events: deque[str] = deque(maxlen=EVENTS)
+
+    def on_message(self, msg: can.Message) -> list[can.Message]:
+        t = float(msg.timestamp)
+        if self._start is None:
+            self._start = t
+        self._now = t if self._now is None else max(self._now, t)
+        self._total += 1
+        source = self._sources.get(msg.arbitration_id)
+        if source is None:
+            if msg.arbitration_id not in self._others:
+                self.foreign += 1
+            return []
+        _, count = source
+        count.frames += 1
+        try:
+            frame = self.codec.decode(msg)
+        except BadFrameError as exc:
+            if exc.kind == "crc":
+                count.crc += 1
+            else:
+                count.malformed += 1
+            return []
+        except FrameError:
+            count.malformed += 1
+            return []
+        if not isinstance(frame, (CommandFrame, PositionFrame, StatusFrame)):
+            return []
+        alive = self.codec.counters.alive
+        if count.alive is not None:
+            count.missing += (frame.alive - count.alive - 1) % alive.modulo
+        count.alive = frame.alive
+        cycles = self.codec.counters.cycle
+        if isinstance(frame, CommandFrame):
+            self._cycle = cycles.unwrap(frame.cycle, self._cycle)
+            self._sync_at = t
+        elif isinstance(frame, PositionFrame):
+            if self._cycle is not None and cycles.unwrap(frame.cycle, self._cycle) < self._cycle:
+                count.late += 1  # it answers a SYNC older than the newest
+        elif isinstance(frame, StatusFrame):
+            self._status(frame, t)
+        return []
+
+    def _status(self, frame: StatusFrame, t: float) -> None:
+        for j, state in frame.states.items():
+            if state is AgentState.NOT_MONITORED:
+                continue
+            key = (frame.agent, j)
+            before = self._verdicts.get(key)
+            if before is not None and before[0] is state:
+                continue
+            self._verdicts[key] = (state, t)
+            if before is not None:
+                cycle = "" if self._cycle is None else f"cycle {self._cycle:,}: "
+                self._events.append(
+                    f"{cycle}gateway {frame.agent}: agent {j} {before[0].name} -> {state.name}"
+                )
+
+    def snapshot(self) -> MonitorSnapshot:
+        """The state now (the newest frame's timestamp); rates are over the time since the
+        snapshot before (the first: since the first frame)."""
+        now = self._now if self._now is not None else 0.0
+        since = self._snapshot_at if self._snapshot_at is not None else self._start
+        span = now - since if since is not None else 0.0
+        sources = []
+        for name, count in self._sources.values():
+            rate = (count.frames - count.at_snapshot) / span if span > 0 else 0.0
+            count.at_snapshot = count.frames
+            sources.append(
+                SourceHealth(
+                    name, count.frames, rate, count.missing, count.late, count.crc, count.malformed
+                )
+            )
+        fps = (self._total - self._total_at_snapshot) / span if span > 0 else 0.0
+        self._total_at_snapshot = self._total
+        self._snapshot_at = now
+        nominal, worst = frame_bits()
+        return MonitorSnapshot(
+            now=now,
+            sync_cycle=self._cycle,
+            sync_age=None if self._sync_at is None else now - self._sync_at,
+            frames_per_second=fps,
+            load=(fps * nominal / self.bitrate, fps * worst / self.bitrate),
+            verdicts={k: Verdict(s, now - at) for k, (s, at) in sorted(self._verdicts.items())},
+            sources=tuple(sources),
+            foreign=self.foreign,
+            events=tuple(self._events),
+        )
