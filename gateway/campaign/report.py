@@ -368,7 +368,7 @@ def markdown(
         "A fault run is detected when the faulty agent's alarm is up on some cycle of the fault"
         " window; the delay is from the onset to that cycle. The blamed agents are those whose"
         " alarm was up during the window; isolated means exactly the faulty agent. Sizes are"
-        " in each fault's units (`gateway/scenario.py`); `sensor_bias` sizes are fractions of"
+        " in each fault's units (`gateway/sim/scenario.py`); `sensor_bias` sizes are fractions of"
         " the agent's full-scale position; `loss_of_effectiveness` sizes are the lost fraction"
         " 1 - g; `jam` has no size. The methods share the calibration procedure and seeds;"
         " how each method's bands hold on fresh seeds is what the validation false-alarm rate"
@@ -379,6 +379,16 @@ def markdown(
 
 
 # --- figures ------------------------------------------------------------------------------------
+
+# What a fault kind's size is measured in (gateway/sim/scenario.py).
+SIZE_UNITS = {
+    "step": "cmd",
+    "ramp": "cmd",
+    "oscillation": "cmd",
+    "loss_of_effectiveness": "lost fraction 1 - g",
+    "sensor_bias": "fraction of full scale",
+    "jam": "no size",
+}
 
 
 def figures(
@@ -397,15 +407,22 @@ def figures(
 
     paths: list[Path] = []
     families = campaign.faults
-    fig, axes = plt.subplots(1, len(families), figsize=(3.2 * len(families), 3.0), squeeze=False)
+    methods = list(summary["methods"])
+    # Each method its own marker and line style, so that methods on top of each other show.
+    styles = {
+        m: {"marker": "osD^vx"[n % 6], "linestyle": ("-", "--", ":", "-.")[n % 4]}
+        for n, m in enumerate(methods)
+    }
+    fig, axes = plt.subplots(1, len(families), figsize=(3.2 * len(families), 3.4), squeeze=False)
     for ax, family in zip(axes[0], families, strict=True):
         for m, ms in summary["methods"].items():
             k = ms["kinds"][family.kind]["sizes"]
             ax.plot(
                 family.sizes,
                 [k[repr(s)]["detection_rate"] for s in family.sizes],
-                marker="o",
                 label=m,
+                fillstyle="none",
+                **styles[m],
             )
         if len(family.sizes) > 1 and min(family.sizes) > 0:
             ax.set_xscale("log")
@@ -413,18 +430,18 @@ def figures(
         ax.set_xticks(family.sizes, [f"{s:g}" for s in family.sizes], fontsize=7)
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(family.kind, fontsize=9)
-        ax.set_xlabel("size")
+        ax.set_xlabel(f"size [{SIZE_UNITS.get(family.kind, '-')}]", fontsize=8)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("detection rate")
     axes[0][-1].legend(fontsize=7)
+    fig.suptitle("Detection rate against fault size, per fault kind and method", fontsize=10)
     fig.tight_layout()
     paths.append(out / "detection_vs_size.png")
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
 
-    methods = list(summary["methods"])
     fig, axes = plt.subplots(
-        1, len(families), figsize=(3.2 * len(families), 3.2), squeeze=False, sharey=True
+        1, len(families), figsize=(3.2 * len(families), 3.6), squeeze=False, sharey=True
     )
     for ax, family in zip(axes[0], families, strict=True):
         data = [delays.get(m, {}).get(family.kind, []) or [float("nan")] for m in methods]
@@ -435,6 +452,7 @@ def figures(
         ax.set_title(family.kind, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("detection delay [s] (detected runs)")
+    fig.suptitle("Detection delay of the detected runs, per fault kind and method", fontsize=10)
     fig.tight_layout()
     paths.append(out / "delays.png")
     fig.savefig(paths[-1], dpi=100)
@@ -443,19 +461,25 @@ def figures(
     fig, axes = plt.subplots(1, len(methods), figsize=(3.2 * len(methods), 3.0), squeeze=False)
     cols = [*[str(j) for j in agent_ids], NONE]
     for ax, m in zip(axes[0], methods, strict=True):
-        matrix = [
+        counts = [
             [summary["methods"][m]["confusion"].get(str(j), {}).get(c, 0) for c in cols]
             for j in agent_ids
         ]
-        ax.imshow(matrix, cmap="Blues")
-        for r, row in enumerate(matrix):
+        # In percent of the faulty agent's runs (a row), with the count.
+        percent = [[100.0 * v / (sum(row) or 1) for v in row] for row in counts]
+        ax.imshow(percent, cmap="Blues", vmin=0, vmax=100)
+        for r, row in enumerate(counts):
             for c, v in enumerate(row):
-                ax.text(c, r, str(v), ha="center", va="center", fontsize=7)
-        ax.set_xticks(range(len(cols)), cols)
-        ax.set_yticks(range(len(agent_ids)), [str(j) for j in agent_ids])
+                ax.text(c, r, f"{percent[r][c]:.0f}%\n({v})", ha="center", va="center", fontsize=6)
+        ax.set_xticks(range(len(cols)), [f"agent {c}" if c != NONE else c for c in cols])
+        ax.set_yticks(range(len(agent_ids)), [f"agent {j}" for j in agent_ids])
+        ax.tick_params(labelsize=7)
         ax.set_xlabel("blamed")
         ax.set_ylabel("faulty")
         ax.set_title(m, fontsize=9)
+    fig.suptitle(
+        "Isolation: which agent was blamed for each faulty one (all sizes pooled)", fontsize=10
+    )
     fig.tight_layout()
     paths.append(out / "confusion.png")
     fig.savefig(paths[-1], dpi=100)

@@ -86,7 +86,7 @@ def _do_simulate(args: argparse.Namespace) -> int:
         )
 
     alarms = alarm_series(result, thresholds)
-    figures = residual_figures(result, thresholds, scenario, out_dir)
+    figures = residual_figures(result, thresholds, scenario, out_dir, alarms=alarms)
     rrd = out_dir / "simulate.rrd"
     viewer = record_simulation(
         rrd,
