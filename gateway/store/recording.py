@@ -72,7 +72,8 @@ VERDICTS: Final = {
     4: ("DATA_INVALID", 0x8E24AAFF),
     7: ("NOT_MONITORED", 0x616161FF),
 }
-# A colour per monitored agent (slot order), the same for its residual and its two thresholds.
+# A colour per agent (by its id, the same in every gateway's view), the same for its residual and
+# its two thresholds.
 SERIES_COLOURS: Final = (0x1E88E5FF, 0xF4511EFF, 0x43A047FF, 0x8E24AAFF, 0xFDD835FF, 0x00ACC1FF)
 
 
@@ -222,7 +223,7 @@ def diagnosis_style(rec: rr.RecordingStream, gateway: int, members: Sequence[int
     its two thresholds in one colour, the thresholds thinner; Rerun's series lines have no
     dashes) and the named, coloured states of its verdict timelines."""
     colours = np.array(
-        [SERIES_COLOURS[m % len(SERIES_COLOURS)] for m in range(len(members))], dtype=np.uint32
+        [SERIES_COLOURS[(j - 1) % len(SERIES_COLOURS)] for j in members], dtype=np.uint32
     )
     base = f"/agent_{gateway}"
     for entity, what, width in (
