@@ -17,6 +17,7 @@ from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
 from gateway.fdi.telemetry import FaultEpisode, LatencyStats, SyncSummary, TimingSummary
 from gateway.model.system import SystemConfig
+from gateway.runtime.bus_monitor import VerdictTracker
 from gateway.runtime.node import StatusObserver
 from gateway.runtime.rig import bus_outcomes, status_history
 from gateway.sim.bus_faults import BusFaultRule, RuleCounts
@@ -225,15 +226,14 @@ class VerdictEvents:
         self.clock = clock
         self.changes = 0
         self._sync = codec.frame_id("command")
-        self._status = {codec.frame_id("status", g): g for g in codec.agents}
+        self._status = frozenset(codec.frame_id("status", g) for g in codec.agents)
         self._cycle: int | None = None  # the SYNC's, unwrapped
-        self._states: dict[int, Mapping[int, AgentState]] = {}
+        self._verdicts = VerdictTracker()
         self._started = clock()
         self._said = self._started
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
-        gateway = self._status.get(msg.arbitration_id)
-        if msg.arbitration_id != self._sync and gateway is None:
+        if msg.arbitration_id != self._sync and msg.arbitration_id not in self._status:
             return []
         try:
             frame = self.codec.decode(msg)
@@ -248,21 +248,16 @@ class VerdictEvents:
             if now - self._said >= self.every:
                 self._said = now
                 self.say(self.status_line(now))
-        elif isinstance(frame, StatusFrame) and gateway is not None:
-            before = self._states.get(gateway)
+        elif isinstance(frame, StatusFrame):
             cycle = counter.unwrap(frame.cycle, self._cycle)
-            for j, state in frame.states.items():
-                was = None if before is None else before.get(j)
-                if state is AgentState.NOT_MONITORED or state is was:
-                    continue
+            for j, was, state in self._verdicts.update(frame, self.clock()):
                 if was is None and state is AgentState.NOT_READY:
                     continue  # every gateway starts so: not news
                 self.changes += 1
                 self.say(
-                    f"cycle {cycle:,} ({cycle * self.period:.3f} s): gateway {gateway}:"
+                    f"cycle {cycle:,} ({cycle * self.period:.3f} s): gateway {frame.agent}:"
                     f" agent {j} {'-' if was is None else was.name} -> {state.name}"
                 )
-            self._states[gateway] = frame.states
         return []
 
     def status_line(self, now: float) -> str:

@@ -61,6 +61,30 @@ class MonitorSnapshot:
     events: tuple[str, ...]
 
 
+class VerdictTracker:
+    """The newest verdict of each gateway about each agent, from its status frames, and when
+    it last changed (``NOT_MONITORED`` slots are not verdicts)."""
+
+    def __init__(self) -> None:
+        self.latest: dict[tuple[int, int], tuple[AgentState, float]] = {}
+
+    def update(
+        self, frame: StatusFrame, t: float
+    ) -> list[tuple[int, AgentState | None, AgentState]]:
+        """Take ``frame`` (received at ``t``); ``(agent, before, now)`` of each verdict it
+        changes (``before`` None: the gateway's first about that agent)."""
+        changes: list[tuple[int, AgentState | None, AgentState]] = []
+        for j, state in frame.states.items():
+            if state is AgentState.NOT_MONITORED:
+                continue
+            before = self.latest.get((frame.agent, j))
+            if before is not None and before[0] is state:
+                continue
+            self.latest[(frame.agent, j)] = (state, t)
+            changes.append((j, None if before is None else before[0], state))
+        return changes
+
+
 @dataclass(slots=True)
 class _Count:
     frames: int = 0
@@ -95,7 +119,7 @@ class BusMonitor:
         self._total = 0
         self._snapshot_at: float | None = None
         self._total_at_snapshot = 0
-        self._verdicts: dict[tuple[int, int], tuple[AgentState, float]] = {}
+        self._verdicts = VerdictTracker()
         self._events: deque[str] = deque(maxlen=EVENTS)
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
@@ -140,18 +164,11 @@ class BusMonitor:
         return []
 
     def _status(self, frame: StatusFrame, t: float) -> None:
-        for j, state in frame.states.items():
-            if state is AgentState.NOT_MONITORED:
-                continue
-            key = (frame.agent, j)
-            before = self._verdicts.get(key)
-            if before is not None and before[0] is state:
-                continue
-            self._verdicts[key] = (state, t)
+        for j, before, state in self._verdicts.update(frame, t):
             if before is not None:
                 cycle = "" if self._cycle is None else f"cycle {self._cycle:,}: "
                 self._events.append(
-                    f"{cycle}gateway {frame.agent}: agent {j} {before[0].name} -> {state.name}"
+                    f"{cycle}gateway {frame.agent}: agent {j} {before.name} -> {state.name}"
                 )
 
     def snapshot(self) -> MonitorSnapshot:
@@ -179,7 +196,9 @@ class BusMonitor:
             sync_age=None if self._sync_at is None else now - self._sync_at,
             frames_per_second=fps,
             load=(fps * nominal / self.bitrate, fps * worst / self.bitrate),
-            verdicts={k: Verdict(s, now - at) for k, (s, at) in sorted(self._verdicts.items())},
+            verdicts={
+                k: Verdict(s, now - at) for k, (s, at) in sorted(self._verdicts.latest.items())
+            },
             sources=tuple(sources),
             foreign=self.foreign,
             events=tuple(self._events),

@@ -269,7 +269,8 @@ def send_verdicts(
     if states.shape[0] == 0:
         assert before is not None
         return before
-    previous = np.vstack([states[:1] * 0 - 1 if before is None else before[None, :], states[:-1]])
+    first = np.full(states.shape[1], -1) if before is None else before  # -1: none yet
+    previous = np.vstack([first, states[:-1]])
     changed = states != previous
     names = {code: name for code, (name, _) in VERDICTS.items()}
     base = f"/agent_{gateway}"

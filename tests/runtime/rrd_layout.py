@@ -71,8 +71,9 @@ def shown(query: tuple[str, ...], logged: set[str]) -> set[str]:
     }
 
 
-def state_changes(path: Path, entity: str) -> list[tuple[int, str]]:
-    """``(cycle, state)`` of the ``StateChange`` rows of ``entity``."""
+def _column(path: Path, entity: str, column: str) -> list[tuple[int, str]]:
+    """``(cycle, value)`` of the first value of ``column`` in each row of ``entity``, in
+    cycle order (stable)."""
     reader = RrdReader(path)
     out = []
     for chunk in reader.stream():
@@ -81,21 +82,16 @@ def state_changes(path: Path, entity: str) -> list[tuple[int, str]]:
         batch = chunk.to_record_batch()
         names = batch.schema.names
         cycles = batch.column(names.index("cycle")).to_pylist()
-        states = batch.column(names.index("StateChange:state")).to_pylist()
-        out += [(c, s[0]) for c, s in zip(cycles, states, strict=True)]
-    return sorted(out)
+        values = batch.column(names.index(column)).to_pylist()
+        out += [(c, v[0]) for c, v in zip(cycles, values, strict=True)]
+    return sorted(out, key=lambda row: row[0])
+
+
+def state_changes(path: Path, entity: str) -> list[tuple[int, str]]:
+    """``(cycle, state)`` of the ``StateChange`` rows of ``entity``."""
+    return _column(path, entity, "StateChange:state")
 
 
 def text_lines(path: Path, entity: str) -> list[tuple[int, str]]:
     """``(cycle, text)`` of the ``TextLog`` rows of ``entity``, in cycle order (stable)."""
-    reader = RrdReader(path)
-    out = []
-    for chunk in reader.stream():
-        if str(chunk.entity_path) != entity or chunk.is_static:
-            continue
-        batch = chunk.to_record_batch()
-        names = batch.schema.names
-        cycles = batch.column(names.index("cycle")).to_pylist()
-        texts = batch.column(names.index("TextLog:text")).to_pylist()
-        out += [(c, t[0]) for c, t in zip(cycles, texts, strict=True)]
-    return sorted(out, key=lambda row: row[0])
+    return _column(path, entity, "TextLog:text")
