@@ -13,7 +13,7 @@ import argparse
 import math
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -97,11 +97,14 @@ def render(snapshot: MonitorSnapshot, agents: Iterable[int], bitrate: int) -> Gr
     return Group(header, verdicts, health, Text("events:", style="bold"), events)
 
 
+CHANGE_GAP = 0.05  # s: a verdict change is drawn at once, but not sooner than this after a draw
+
+
 def _frames(
     args: argparse.Namespace, codec: FrameCodec, stop: threading.Event
-) -> Iterable[can.Message]:
-    """The frames to watch: the log's (at recorded speed with ``--realtime``) or the bus's,
-    until ``stop``."""
+) -> Iterable[can.Message | None]:
+    """The frames to watch: the log's (at recorded speed with ``--realtime``) or the bus's
+    (None each 50 ms the bus is quiet, so the view is still drawn), until ``stop``."""
     if args.log_file is not None:
         audit = audit_for(args.log_file, codec.frame_ids)
         frames = require_frames(read_log(args.log_file, audit), audit)
@@ -116,11 +119,37 @@ def _frames(
     bus = open_bus(args)
     try:
         while not stop.is_set():
-            received = bus.recv(timeout=0.05)
-            if received is not None:
-                yield received
+            yield bus.recv(timeout=0.05)
     finally:
         bus.shutdown()
+
+
+def follow(
+    frames: Iterable[can.Message | None],
+    monitor: BusMonitor,
+    draw: Callable[[], None],
+    refresh: float,
+    deadline: float = math.inf,
+    *,
+    on_change: bool = True,
+    clock: Callable[[], float] = time.monotonic,
+) -> None:
+    """Give ``frames`` to ``monitor`` and ``draw`` the view, until the frames end or
+    ``deadline`` (by ``clock``). ``on_change`` (a screen): at once, then every ``refresh``
+    seconds and as soon as a verdict changed (at most every ``CHANGE_GAP``, so a burst of
+    changes does not draw a view per frame); else (printed views) every ``refresh`` seconds."""
+    shown = -math.inf if on_change else clock()
+    drawn_changes = monitor.verdict_changes
+    for msg in frames:
+        if msg is not None:
+            monitor.on_message(msg)
+        now = clock()
+        changed = on_change and monitor.verdict_changes != drawn_changes
+        if now - shown >= refresh or (changed and now - shown >= CHANGE_GAP):
+            shown, drawn_changes = now, monitor.verdict_changes
+            draw()
+        if now > deadline:
+            break
 
 
 def _do_monitor(args: argparse.Namespace) -> int:
@@ -138,26 +167,18 @@ def _do_monitor(args: argparse.Namespace) -> int:
     with Shutdown() as stop:
         if live:
             with Live(console=console, auto_refresh=False) as screen:
-                shown = 0.0
-                for msg in _frames(args, codec, stop):
-                    monitor.on_message(msg)
-                    now = time.monotonic()
-                    if now - shown >= args.refresh:
-                        shown = now
-                        screen.update(view(), refresh=True)
-                    if now > deadline:
-                        break
+                follow(
+                    _frames(args, codec, stop),
+                    monitor,
+                    lambda: screen.update(view(), refresh=True),
+                    args.refresh,
+                    deadline,
+                )
                 screen.update(view(), refresh=True)
             return 0
-        printed = time.monotonic()
-        for msg in _frames(args, codec, stop):
-            monitor.on_message(msg)
-            now = time.monotonic()
-            if not args.once and now - printed >= args.every:
-                printed = now
-                console.print(view())
-            if now > deadline:
-                break
+        draw = (lambda: None) if args.once else (lambda: console.print(view()))
+        every = math.inf if args.once else args.every
+        follow(_frames(args, codec, stop), monitor, draw, every, deadline, on_change=False)
     console.print(view())
     return 0
 
@@ -190,7 +211,8 @@ def add_subparser(subparsers: Subparsers) -> None:
         "--refresh",
         type=number_in(0.0, above=True, unit="s"),
         default=0.25,
-        help="seconds between two redraws on a terminal (default 0.25)",
+        help="seconds between two redraws on a terminal (default 0.25); a verdict change is"
+        " drawn at once (at most every 0.05 s)",
     )
     p.add_argument(
         "--every",

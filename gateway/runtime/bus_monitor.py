@@ -23,6 +23,7 @@ from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
 
 EVENTS = 12  # verdict changes kept for the view
+RATE_WINDOW = 0.2  # s of bus time, at least, that a frame rate is measured over
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,6 +122,8 @@ class BusMonitor:
         self._total_at_snapshot = 0
         self._verdicts = VerdictTracker()
         self._events: deque[str] = deque(maxlen=EVENTS)
+        self.verdict_changes = 0  # verdict changes taken so far (a view is stale when it grew)
+        self._rates: tuple[dict[str, float], float] = ({}, 0.0)  # per source, and in all
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         t = float(msg.timestamp)
@@ -164,7 +167,9 @@ class BusMonitor:
         return []
 
     def _status(self, frame: StatusFrame, t: float) -> None:
-        for j, before, state in self._verdicts.update(frame, t):
+        changes = self._verdicts.update(frame, t)
+        self.verdict_changes += len(changes)
+        for j, before, state in changes:
             if before is not None:
                 cycle = "" if self._cycle is None else f"cycle {self._cycle:,}: "
                 self._events.append(
@@ -172,23 +177,35 @@ class BusMonitor:
                 )
 
     def snapshot(self) -> MonitorSnapshot:
-        """The state now (the newest frame's timestamp); rates are over the time since the
-        snapshot before (the first: since the first frame)."""
+        """The state now (the newest frame's timestamp). Rates are over the time since the
+        snapshot they were last measured at (the first: since the first frame), once that is
+        at least ``RATE_WINDOW`` of bus time; a snapshot sooner (a redraw for a verdict
+        change) keeps the rates measured before."""
         now = self._now if self._now is not None else 0.0
         since = self._snapshot_at if self._snapshot_at is not None else self._start
         span = now - since if since is not None else 0.0
-        sources = []
-        for name, count in self._sources.values():
-            rate = (count.frames - count.at_snapshot) / span if span > 0 else 0.0
-            count.at_snapshot = count.frames
-            sources.append(
-                SourceHealth(
-                    name, count.frames, rate, count.missing, count.late, count.crc, count.malformed
-                )
+        rates, fps = self._rates
+        if span >= RATE_WINDOW or not rates:
+            rates = {}
+            for name, count in self._sources.values():
+                rates[name] = (count.frames - count.at_snapshot) / span if span > 0 else 0.0
+                count.at_snapshot = count.frames
+            fps = (self._total - self._total_at_snapshot) / span if span > 0 else 0.0
+            self._total_at_snapshot = self._total
+            self._snapshot_at = now
+            self._rates = (rates, fps)
+        sources = [
+            SourceHealth(
+                name,
+                count.frames,
+                rates[name],
+                count.missing,
+                count.late,
+                count.crc,
+                count.malformed,
             )
-        fps = (self._total - self._total_at_snapshot) / span if span > 0 else 0.0
-        self._total_at_snapshot = self._total
-        self._snapshot_at = now
+            for name, count in self._sources.values()
+        ]
         nominal, worst = frame_bits()
         return MonitorSnapshot(
             now=now,

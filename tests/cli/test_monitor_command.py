@@ -8,12 +8,19 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
+import can
 import pytest
 from conftest import RecordedRun
 
+from gateway.bus.codec import FrameCodec
+from gateway.bus.protocol import AgentState
 from gateway.cli import main
+from gateway.cli.monitor import CHANGE_GAP, follow
+from gateway.logs.buslog import audit_for, read_log
+from gateway.runtime.bus_monitor import BusMonitor
 
 
 def test_printed_once_it_shows_every_gateways_verdicts_and_every_sources_frames(
@@ -66,3 +73,44 @@ def test_drawn_live_in_a_terminal_it_redraws_in_place(
     cycle = int(header.split()[2].rstrip(",").replace(",", ""))
     assert 2000 <= cycle <= 4000, header
     assert "gateway 3" in screen and "frames per source" in screen
+
+
+def test_a_verdict_change_is_drawn_with_the_next_frame_not_at_the_next_refresh(
+    recorded: RecordedRun,
+) -> None:
+    # The clock is the frames' own time, so the test is about the order of frames and draws,
+    # not about this machine's speed. A refresh of 10 s would draw nothing between the first
+    # view and the end of the 4 s log; every verdict change must be drawn all the same, with
+    # the first frame taken after it once CHANGE_GAP has passed since the view before.
+    codec = FrameCodec()
+    monitor = BusMonitor(codec, 0.001)
+    frames = list(read_log(recorded.log, audit_for(recorded.log, codec.frame_ids)))
+    now = [0.0]
+
+    def clock() -> float:
+        return now[0]
+
+    def timed() -> Iterator[can.Message]:
+        for msg in frames:
+            now[0] = float(msg.timestamp)
+            yield msg
+
+    draws: list[tuple[float, int, AgentState | None]] = []
+
+    def draw() -> None:
+        verdict = monitor.snapshot().verdicts.get((1, 1))
+        draws.append((now[0], monitor.verdict_changes, None if verdict is None else verdict.state))
+
+    follow(timed(), monitor, draw, refresh=10.0, clock=clock)
+    assert draws[0][0] == float(frames[0].timestamp)  # at once
+    assert draws[-1][1] == monitor.verdict_changes  # every change drawn
+    # Gateway 1's FAULT about agent 1 (cycle 2,009): drawn within the gap of its frame.
+    fault_at = next(
+        float(m.timestamp)
+        for m in frames
+        if m.arbitration_id == 0x121 and codec.decode(m).states[1] is AgentState.FAULT  # type: ignore[union-attr]
+    )
+    shown = next(t for t, _, state in draws if state is AgentState.FAULT)
+    assert fault_at <= shown <= fault_at + CHANGE_GAP + 0.001
+    # Between changes nothing is drawn: fewer views than changes plus the first.
+    assert len(draws) <= monitor.verdict_changes + 1
