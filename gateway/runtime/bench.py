@@ -132,7 +132,7 @@ def gateway_cost(
                 cost["encode"] += t3 - t2
                 cost["record"] += t4 - t3
         t0 = clock()
-        recorder.close()
+        recorder.close(compact=False)  # a per-cycle cost: the one-off rewrite is not one
         cost["record"] += clock() - t0
     return GatewayCost(i, cycles, sum(len(b) for b in frames), sent, cost)
 

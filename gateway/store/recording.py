@@ -18,6 +18,8 @@ a few seconds, then its data is dropped with one line said; the file is complete
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +91,7 @@ class ViewSpec:
     kind: str
     name: str
     contents: tuple[str, ...]
+    share: float = 1.0  # of its column's height, relative to the other views'
 
 
 def run_layout(
@@ -98,7 +101,8 @@ def run_layout(
     monitored agents).
 
     ``Diagnosis``: per gateway its residuals against their thresholds (nothing else in that
-    view) over its verdict timeline per agent. Live (``demo``, the rig, ``replay``) also:
+    view) over its verdict timeline per agent, below a timeline per faulty agent it
+    monitors of the scenario's faults where it is known (``/scenario/agent_<j>``: when it is injected). Live (``demo``, the rig, ``replay``) also:
     ``Positions and bus`` (per gateway the positions it received over its frame health:
     received, missing, late, invalid per source, and bad frames) and ``Timing`` (SYNC-to-
     position latency, deadline misses, SYNC period, fault-to-status). Offline (``simulate``):
@@ -110,8 +114,13 @@ def run_layout(
                 "TimeSeries",
                 f"Gateway {i}: residuals vs thresholds",
                 tuple(f"/agent_{i}/{e}" for e in DIAGNOSIS_ENTITIES),
+                share=2.0,
             ),
-            ViewSpec("StateTimeline", f"Gateway {i}: verdicts", (f"/agent_{i}/verdict/**",)),
+            ViewSpec(
+                "StateTimeline",
+                f"Gateway {i}: verdicts",
+                (*[f"/scenario/agent_{j}" for j in gateways[i]], f"/agent_{i}/verdict/**"),
+            ),
         ]
         for i in sorted(gateways)
     ]
@@ -145,27 +154,43 @@ def run_layout(
     return tabs
 
 
-_VIEW_CLASSES: Final = {
-    "TimeSeries": rrb.TimeSeriesView,
-    "StateTimeline": rrb.StateTimelineView,
-    "TextLog": rrb.TextLogView,
-}
+# The whole timeline on every view's time axis, wherever the time cursor is. (Linking the views'
+# time axes to the global one, "LinkToGlobal", would make them follow the cursor instead, in a
+# window of ~1,500 cycles: seen in the viewer of rerun-sdk 0.47.)
+_WHOLE_RUN: Final = rrb.TimeAxis(
+    view_range=rrb.TimeRange(
+        start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+)
+
+
+def _view(v: ViewSpec) -> rrb.View:
+    """The Rerun view of one :class:`ViewSpec`, the whole run on its time axis."""
+    contents = list(v.contents)
+    if v.kind == "TimeSeries":
+        return rrb.TimeSeriesView(
+            origin="/",
+            contents=contents,
+            name=v.name,
+            axis_x=_WHOLE_RUN,
+            plot_legend=rrb.PlotLegend("LeftTop"),  # above a healthy residual's band
+        )
+    if v.kind == "StateTimeline":
+        return rrb.StateTimelineView(
+            origin="/", contents=contents, name=v.name, time_view=_WHOLE_RUN
+        )
+    return rrb.TextLogView(origin="/", contents=contents, name=v.name)
 
 
 def blueprint(gateways: Mapping[int, Sequence[int]], *, live: bool) -> rrb.Blueprint:
     """The Rerun blueprint of :func:`run_layout`. Every process of a run sends the same one, so
     whichever of the run's files the viewer takes its layout from, it shows every gateway; on
-    the ``cycle`` timeline, the whole run in view (a time series and a state timeline show the
-    whole timeline unless told otherwise)."""
+    the ``cycle`` timeline, the whole run on every plot's time axis (with the files compacted,
+    :func:`compact_recording`, the viewer has it all to show on open)."""
     tabs = []
     for tab, columns in run_layout(gateways, live=live).items():
         views = [
-            rrb.Vertical(
-                *[
-                    _VIEW_CLASSES[v.kind](origin="/", contents=list(v.contents), name=v.name)
-                    for v in column
-                ]
-            )
+            rrb.Vertical(*[_view(v) for v in column], row_shares=[v.share for v in column])
             for column in columns
         ]
         tabs.append(rrb.Horizontal(*views, name=tab))
@@ -301,17 +326,50 @@ def send_verdicts(
     return np.asarray(states[-1])
 
 
+INJECTED_COLOUR: Final = 0xE8A33DFF  # a scenario timeline's fault: amber, not a verdict's red
+HEALTHY: Final = "no fault injected"
+
+
 def send_fault_marks(rec: rr.RecordingStream, faults: Sequence[FaultSpec], period: float) -> None:
-    """The scenario's faults as events on the ``cycle`` timeline, under ``/events/scenario``: a
-    line at each onset (``scenario: agent 1 step 0.3 begins``) and at each end."""
+    """The scenario's faults on the ``cycle`` timeline: under ``/events/scenario`` a line at
+    each onset (``scenario: agent 1 step 0.3 begins``) and at each end, and per faulty agent a
+    state timeline ``/scenario/agent_<j>`` (``step 0.3 injected`` from the onset to the end)
+    that every gateway's verdict view shows above its verdicts."""
     marks: list[tuple[int, str]] = []
+    spans: dict[int, list[tuple[int, str]]] = {}
     for f in faults:
-        what = f"scenario: agent {f.agent} {f.kind} {f.size:g}"
-        marks.append((round(f.onset / period), f"{what} begins"))
+        what = f"{f.kind} {f.size:g}"
+        onset = round(f.onset / period)
+        marks.append((onset, f"scenario: agent {f.agent} {what} begins"))
+        span = spans.setdefault(f.agent, [(0, HEALTHY)])
+        span.append((onset, f"{what} injected"))
         if f.end is not None:
-            marks.append((round(f.end / period), f"{what} ends"))
+            marks.append((round(f.end / period), f"scenario: agent {f.agent} {what} ends"))
+            span.append((round(f.end / period), HEALTHY))
     if not marks:
         return
+    for j, span in sorted(spans.items()):
+        span.sort(key=lambda row: row[0])
+        labels = list(dict.fromkeys(label for _, label in span))
+        rr.log(
+            f"/scenario/agent_{j}",
+            rr.StateConfiguration(
+                values=labels,
+                labels=labels,
+                colors=np.array(
+                    [0x3A3A3AFF if v == HEALTHY else INJECTED_COLOUR for v in labels],
+                    dtype=np.uint32,
+                ),
+            ),
+            static=True,
+            recording=rec,
+        )
+        rr.send_columns(
+            f"/scenario/agent_{j}",
+            indexes=[rr.TimeColumn("cycle", sequence=np.array([c for c, _ in span], np.int64))],
+            columns=rr.StateChange.columns(state=[label for _, label in span]),
+            recording=rec,
+        )
     marks.sort()
     rr.send_columns(
         "/events/scenario",
@@ -394,6 +452,31 @@ def record_simulation(
         note = f"the viewer at {connect} did not take the recording; the file {path} is complete"
     rec.disconnect()
     return note
+
+
+def compact_recording(path: Path) -> str | None:
+    """Rewrite a closed recording file in large chunks (``rerun rrd optimize``, the CLI that
+    comes with rerun-sdk), in place; what went wrong, if anything (the file is then left as it
+    was, complete, only slower to open).
+
+    A live recording is written in pushes of at most a second of the run per entity, thousands
+    of small chunks. Rerun's viewer fetches the chunks of a file on demand, around its time
+    cursor: on open it showed ~2,000 cycles of a 44,000-cycle demo, and after a minute still
+    less than two thirds. Rewritten in chunks of up to 65,536 rows (the CLI's default profile),
+    the whole run is in view on open. About 0.2 s and 100 MB for a 9 MB file."""
+    staged = path.with_name(f"{path.stem}.compacting{path.suffix}")
+    command = [sys.executable, "-m", "rerun_cli", "rrd", "optimize", str(path), "-o", str(staged)]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        staged.unlink(missing_ok=True)
+        return f"{path} was not compacted ({err}); it is complete, but opens slowly"
+    if done.returncode != 0 or not staged.is_file():
+        staged.unlink(missing_ok=True)
+        why = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        return f"{path} was not compacted (rerun rrd optimize: {why}); it is complete"
+    os.replace(staged, path)
+    return None
 
 
 SLOW_EVERY = 10  # cycles between two rows of the slowly changing entities (the status period)
@@ -597,8 +680,9 @@ class GatewayRecorder:
             return False
         return True
 
-    def close(self) -> str | None:
-        """Send what is buffered, close the sinks; what went wrong with the viewer, if any."""
+    def close(self, *, compact: bool = True) -> str | None:
+        """Send what is buffered, close the sinks and (``compact``) rewrite the file in large
+        chunks (:func:`compact_recording`); what went wrong, if anything."""
         self.flush()
         note = None
         if not self._push(CLOSE_WAIT):
@@ -608,4 +692,10 @@ class GatewayRecorder:
                 + (f", the file {self.path} is complete" if self.path is not None else "")
             )
         self.rec.disconnect()
+        if (
+            compact
+            and self.path is not None
+            and (compacted := compact_recording(self.path)) is not None
+        ):
+            note = compacted if note is None else f"{note}; {compacted}"
         return note

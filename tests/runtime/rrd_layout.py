@@ -45,6 +45,32 @@ def views(path: Path) -> dict[str, tuple[str, tuple[str, ...]]]:
     return out
 
 
+def time_axes(path: Path) -> dict[str, dict[str, Any]]:
+    """Per view title: the fields of its stored ``TimeAxis`` (``view_range``, ``link``), for the
+    views that set one."""
+    reader = RrdReader(path)
+    rows = _rows(reader, reader.blueprints()[0])
+    return {
+        row["ViewBlueprint:display_name"][0]: {
+            k.removeprefix("TimeAxis:"): v
+            for k, v in rows.get(f"{entity}/TimeAxis", {}).items()
+            if k.startswith("TimeAxis:")
+        }
+        for entity, row in rows.items()
+        if "ViewBlueprint:display_name" in row and f"{entity}/TimeAxis" in rows
+    }
+
+
+def chunk_counts(path: Path) -> dict[str, int]:
+    """Per entity path, how many chunks of the recording of ``path`` hold its data over time
+    (its static styles left out)."""
+    out: dict[str, int] = {}
+    for chunk in RrdReader(path).stream():
+        if not chunk.is_static:
+            out[str(chunk.entity_path)] = out.get(str(chunk.entity_path), 0) + 1
+    return out
+
+
 def entities(path: Path) -> set[str]:
     """Entity paths the recording of ``path`` logged (data or static styles)."""
     reader = RrdReader(path)

@@ -14,7 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
-from rrd_layout import entities, shown, state_changes, text_lines, views
+from rrd_layout import (
+    chunk_counts,
+    entities,
+    shown,
+    state_changes,
+    text_lines,
+    time_axes,
+    views,
+)
 
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
@@ -87,6 +95,18 @@ def test_every_gateway_file_of_a_run_has_the_whole_runs_views_each_showing_its_e
             want_kind, want = expected[name]
             assert kind == want_kind, name
             assert shown(query, logged) == want, name
+        # The whole run on every plot's time axis: an infinite range of its own (not linked
+        # to the global axis, which follows the time cursor in a window of ~1,500 cycles).
+        axes = time_axes(f)
+        plots = {n for n, (kind, _) in layout.items() if kind in ("TimeSeries", "StateTimeline")}
+        assert set(axes) == plots, f.name
+        for name, axis in axes.items():
+            assert axis["view_range"] == [{"start": None, "end": None}], name
+            assert "link" not in axis, name
+        # Closed, the file is rewritten in large chunks (the viewer fetches a file's chunks
+        # around its time cursor): 3,000 cycles pushed once a second are one chunk an entity.
+        counts = chunk_counts(f)
+        assert counts[f"/agent_{f.stem[-1]}/residual"] == 1, counts
     # The verdict timelines hold named states: gateway 1 sees agent 1's step at 2 s (cycle
     # 2000) and raises it within the persistence, agent 2 stays OK after the warm-up.
     changes = state_changes(files[0], "/agent_1/verdict/agent_1")
@@ -133,7 +153,8 @@ def test_the_simulation_recording_has_the_offline_views_each_showing_its_entitie
         **{
             f"Gateway {i}: verdicts": (
                 "StateTimeline",
-                {f"/agent_{i}/verdict/agent_{j}" for j in m},
+                {f"/agent_{i}/verdict/agent_{j}" for j in m}
+                | {f"/scenario/agent_{j}" for j in m if j in (1, 2)},  # the faulty agents
             )
             for i, m in members.items()
         },
@@ -150,6 +171,16 @@ def test_the_simulation_recording_has_the_offline_views_each_showing_its_entitie
         assert (kind, shown(query, logged)) == expected[name], name
     assert state_changes(path, "/agent_1/verdict/agent_1") == [(0, "OK"), (120, "FAULT")]
     assert state_changes(path, "/agent_3/verdict/agent_3") == [(0, "OK")]
+    # When each fault is injected, a timeline per faulty agent above the verdicts.
+    assert state_changes(path, "/scenario/agent_1") == [
+        (0, "no fault injected"),
+        (120, "step 0.3 injected"),
+    ]
+    assert state_changes(path, "/scenario/agent_2") == [
+        (0, "no fault injected"),
+        (50, "jam 0 injected"),
+        (150, "no fault injected"),
+    ]
     assert text_lines(path, "/events/scenario") == [
         (50, "scenario: agent 2 jam 0 begins"),
         (120, "scenario: agent 1 step 0.3 begins"),
