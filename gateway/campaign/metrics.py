@@ -7,7 +7,10 @@ Definitions (the campaign report repeats them):
   minus the onset.
 * The agents *blamed* in a run are those whose alarm is up on some cycle of the fault window;
   the run is *isolated* when that set is exactly ``{j}``. The confusion matrix counts, for each
-  true faulty agent, every blamed agent, and ``none`` when no agent was blamed.
+  true faulty agent, every blamed agent, and ``none`` when no agent was blamed; the campaign
+  keeps one pooled over every fault kind and size and one per (kind, size). In percent, a cell
+  is of the faulty agent's runs: a run that blames several agents counts in several cells, so a
+  row can add up to more than 100 %.
 * False alarms are alarm onsets (rising edges, any agent) in fault-free runs; their rate per
   hour of fault-free operation has an exact one-sided 95 % Poisson upper bound
   ``chi2.ppf(0.95, 2 (n + 1)) / 2 / hours``.
@@ -17,8 +20,9 @@ Definitions (the campaign report repeats them):
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +32,8 @@ from gateway.model.agents import FloatArray
 from gateway.sim.outcome import rising_edges
 
 NONE = "none"
+
+Cell = TypeVar("Cell", bound=Hashable)
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,6 +131,18 @@ def confusion(
                 counts[NONE] += 1
         matrix[j] = counts
     return matrix
+
+
+def confusion_by_cell(
+    rows_by_cell: Mapping[Cell, Mapping[int, Sequence[RunOutcome]]], agent_ids: Sequence[int]
+) -> dict[Cell, dict[int, dict[str, int]]]:
+    """One :func:`confusion` matrix per cell (a fault kind and size, say), in the same order."""
+    return {cell: confusion(by_agent, agent_ids) for cell, by_agent in rows_by_cell.items()}
+
+
+def percent_of_runs(counts: Mapping[str, int], runs: int) -> dict[str, float]:
+    """A confusion row in percent of the faulty agent's ``runs`` (NaN when it had none)."""
+    return {b: 100.0 * n / runs if runs else float("nan") for b, n in counts.items()}
 
 
 def smallest_detected(rates: Mapping[float, float], level: float = 0.95) -> float | None:

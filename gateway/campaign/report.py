@@ -13,6 +13,7 @@ from gateway.campaign.metrics import (
     FalseAlarmRate,
     RunOutcome,
     confusion,
+    confusion_by_cell,
     delay_stats,
     detection_rate,
     isolation_accuracy,
@@ -28,6 +29,27 @@ METHOD_TITLES = {
     "bit": "BIT limit check",
     "kalman": "Kalman innovation",
 }
+
+# What a fault kind's size is measured in (gateway/sim/scenario.py).
+SIZE_UNITS = {
+    "step": "cmd",
+    "ramp": "cmd",
+    "oscillation": "cmd",
+    "loss_of_effectiveness": "lost fraction 1 - g",
+    "sensor_bias": "fraction of full scale",
+    "jam": "no size",
+}
+
+
+def size_text(size: float) -> str:
+    """A size as the report writes it (``%g`` unless that would merge two sizes)."""
+    text = f"{size:g}"
+    return text if float(text) == size else repr(size)
+
+
+def size_label(kind: str, size: float) -> str:
+    """``"step 0.003 [cmd]"``: a fault kind and size with the size's unit."""
+    return f"{kind} {size_text(size)} [{SIZE_UNITS.get(kind, '-')}]"
 
 
 def _rows(entry: Mapping[str, Any]) -> list[RunOutcome]:
@@ -79,12 +101,14 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
         fa = FalseAlarmRate(count, hours) if hours > 0 else None
         kinds: dict[str, Any] = {}
         all_rows: dict[int, list[RunOutcome]] = {}
+        size_rows: dict[tuple[str, float], dict[int, list[RunOutcome]]] = {}
         for family in campaign.faults:
             sizes: dict[str, Any] = {}
             rates: dict[float, float] = {}
             kind_rows: list[RunOutcome] = []
             for size in family.sizes:
                 by_agent = cells.get((m, family.kind, size), {})
+                size_rows[family.kind, size] = dict(sorted(by_agent.items()))
                 rows = [r for rs in by_agent.values() for r in rs]
                 kind_rows += rows
                 for j, rs in by_agent.items():
@@ -123,6 +147,18 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
             "kinds": kinds,
             "all": _cell([r for rs in all_rows.values() for r in rs]),
             "confusion": {str(j): row for j, row in confusion(all_rows, agent_ids).items()},
+            # The same matrix per fault kind and size, keyed by size_label, with the runs of
+            # each faulty agent (what a cell is a percentage of).
+            "confusion_by_size": {
+                size_label(kind, size): {
+                    "kind": kind,
+                    "size": size,
+                    "unit": SIZE_UNITS.get(kind, "-"),
+                    "runs": {str(j): len(rs) for j, rs in size_rows[kind, size].items()},
+                    "confusion": {str(j): row for j, row in matrix.items()},
+                }
+                for (kind, size), matrix in confusion_by_cell(size_rows, agent_ids).items()
+            },
         }
     return summary
 
@@ -379,16 +415,6 @@ def markdown(
 
 
 # --- figures ------------------------------------------------------------------------------------
-
-# What a fault kind's size is measured in (gateway/sim/scenario.py).
-SIZE_UNITS = {
-    "step": "cmd",
-    "ramp": "cmd",
-    "oscillation": "cmd",
-    "loss_of_effectiveness": "lost fraction 1 - g",
-    "sensor_bias": "fraction of full scale",
-    "jam": "no size",
-}
 
 
 def figures(

@@ -10,10 +10,12 @@ from gateway.campaign.metrics import (
     FalseAlarmRate,
     alarm_onsets,
     confusion,
+    confusion_by_cell,
     delay_stats,
     detection_rate,
     fault_outcomes,
     isolation_accuracy,
+    percent_of_runs,
     smallest_detected,
 )
 
@@ -64,3 +66,27 @@ def test_false_alarm_rate_and_its_poisson_bound() -> None:
 def test_smallest_size_detected_in_95_percent() -> None:
     assert smallest_detected({0.01: 0.2, 0.03: 0.95, 0.1: 1.0, 0.3: 1.0}) == 0.03
     assert smallest_detected({0.01: 0.5, 0.03: 0.9}) is None
+
+
+def test_confusion_per_size_keeps_the_sizes_apart() -> None:
+    """A small step nobody sees and a large one always isolated: pooled, each is half."""
+    small = fault_outcomes(T, np.zeros((10, 4, 3), bool), (1, 2, 3), 2, onset=2.0)
+    seen = np.zeros((10, 4, 3), bool)
+    seen[6:, :, 1] = True
+    large = fault_outcomes(T, seen, (1, 2, 3), 2, onset=2.0)
+    cells = {("step", 0.003): {2: small}, ("step", 0.1): {2: large}}
+    per_size = confusion_by_cell(cells, (1, 2, 3))
+    assert list(per_size) == [("step", 0.003), ("step", 0.1)]
+    assert per_size["step", 0.003] == {2: {"1": 0, "2": 0, "3": 0, "none": 4}}
+    assert per_size["step", 0.1] == {2: {"1": 0, "2": 4, "3": 0, "none": 0}}
+    assert confusion({2: small + large}, (1, 2, 3)) == {2: {"1": 0, "2": 4, "3": 0, "none": 4}}
+    assert percent_of_runs(per_size["step", 0.003][2], 4)["none"] == 100.0
+    assert percent_of_runs(per_size["step", 0.1][2], 4) == {
+        "1": 0.0,
+        "2": 100.0,
+        "3": 0.0,
+        "none": 0.0,
+    }
+    # A run that blames two agents counts in both cells: a row can exceed 100 %.
+    assert percent_of_runs({"1": 1, "2": 1, "none": 0}, 1) == {"1": 100.0, "2": 100.0, "none": 0.0}
+    assert np.isnan(percent_of_runs({"none": 0}, 0)["none"])
