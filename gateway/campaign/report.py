@@ -7,6 +7,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from gateway.campaign.fa_target import allowed_alarms
 from gateway.campaign.metrics import (
     NONE,
@@ -17,6 +19,7 @@ from gateway.campaign.metrics import (
     delay_stats,
     detection_rate,
     isolation_accuracy,
+    percent_of_runs,
     smallest_detected,
 )
 from gateway.campaign.run import CampaignRun
@@ -396,6 +399,7 @@ def markdown(
             if str(j) in ms["confusion"]
         ]
         parts += [f"`{m}`:", "", _md_table(["true \\ blamed", *cols], rows), ""]
+    parts += confusion_by_size_section(campaign, summary, agent_ids)
     if figures:
         parts += ["## Figures", "", *[f"![{p.stem}]({p.name})" for p in figures], ""]
     parts += [
@@ -414,6 +418,38 @@ def markdown(
     return "\n".join(parts)
 
 
+def confusion_by_size_section(
+    campaign: Campaign, summary: Mapping[str, Any], agent_ids: Sequence[int]
+) -> list[str]:
+    """The confusion matrices per fault kind and size, one table each, every method in it."""
+    cols = [*[str(j) for j in agent_ids], NONE]
+    parts = [
+        "## Isolation per fault kind and size",
+        "",
+        "The matrices above, one per fault kind and size, in percent of the faulty agent's runs"
+        " at that size (`runs`); a run that blames several agents counts in each of their"
+        " columns, so a row can add up to more than 100 %. The pooled matrices mix the sizes:"
+        " those too small to detect put all their runs in `none`.",
+        "",
+    ]
+    headers = ["method", "faulty", "runs", *[f"agent {b}" if b != NONE else b for b in cols]]
+    for family in campaign.faults:
+        for size in family.sizes:
+            label = size_label(family.kind, size)
+            rows = []
+            for m, ms in summary["methods"].items():
+                cell = ms["confusion_by_size"][label]
+                for j in agent_ids:
+                    row = cell["confusion"].get(str(j))
+                    if row is None:
+                        continue
+                    runs = cell["runs"][str(j)]
+                    pct = percent_of_runs(row, runs)
+                    rows.append([m, f"agent {j}", str(runs), *[_pct(pct[b] / 100.0) for b in cols]])
+            parts += [f"### {label}", "", _md_table(headers, rows), ""]
+    return parts
+
+
 # --- figures ------------------------------------------------------------------------------------
 
 
@@ -424,7 +460,8 @@ def figures(
     out: Path,
     delays: Mapping[str, Mapping[str, list[float]]],
 ) -> list[Path]:
-    """Detection rate versus size, delay distributions and confusion matrices (PNG)."""
+    """Detection rate versus size, delay distributions and confusion matrices (PNG): pooled
+    (``confusion.png``) and per fault kind and size (``confusion_by_size_<method>.png``)."""
     import matplotlib  # noqa: PLC0415 (heavy; only when a report is written)
 
     matplotlib.use("Agg")
@@ -510,7 +547,101 @@ def figures(
     paths.append(out / "confusion.png")
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
+    for m in methods:
+        paths.append(_confusion_by_size_figure(plt, campaign, summary, m, agent_ids, out))
     return paths
+
+
+def _faulty_agents(
+    campaign: Campaign, summary: Mapping[str, Any], agent_ids: Sequence[int]
+) -> list[int]:
+    """The agents that had fault runs (the campaign's agents when there were none)."""
+    had = {
+        j
+        for ms in summary["methods"].values()
+        for c in ms["confusion_by_size"].values()
+        for j in c["runs"]
+    }
+    chosen = [j for j in agent_ids if str(j) in had]
+    return chosen or list(campaign.agents or agent_ids)
+
+
+def _confusion_by_size_figure(
+    plt: Any,
+    campaign: Campaign,
+    summary: Mapping[str, Any],
+    method: str,
+    agent_ids: Sequence[int],
+    out: Path,
+) -> Path:
+    """One method's confusion matrix per fault kind (a row of panels) and size (a column)."""
+    cells = summary["methods"][method]["confusion_by_size"]
+    families = campaign.faults
+    ncols = max(len(f.sizes) for f in families)
+    faulty = _faulty_agents(campaign, summary, agent_ids)
+    cols = [*[str(j) for j in agent_ids], NONE]
+    fig, axes = plt.subplots(
+        len(families),
+        ncols,
+        figsize=(
+            max(4.8, 0.55 * len(cols) * ncols + 1.4),
+            (0.3 * len(faulty) + 1.0) * len(families) + 0.8,
+        ),
+        squeeze=False,
+        layout="constrained",
+    )
+    image = None
+    for r, family in enumerate(families):
+        for c in range(ncols):
+            ax = axes[r][c]
+            if c >= len(family.sizes):
+                ax.axis("off")
+                continue
+            size = family.sizes[c]
+            cell = cells[size_label(family.kind, size)]
+            percent = np.full((len(faulty), len(cols)), np.nan)
+            for i, j in enumerate(faulty):
+                runs = cell["runs"].get(str(j), 0)
+                row = cell["confusion"].get(str(j))
+                if row is not None:
+                    pct = percent_of_runs(row, runs)
+                    percent[i] = [pct[b] for b in cols]
+            image = ax.imshow(percent, cmap="Blues", vmin=0, vmax=100, aspect="auto")
+            for i in range(len(faulty)):
+                for k in range(len(cols)):
+                    v = percent[i, k]
+                    ax.text(
+                        k,
+                        i,
+                        "-" if np.isnan(v) else f"{v:.0f}%",
+                        ha="center",
+                        va="center",
+                        fontsize=6,
+                        color="white" if v > 60 else "black",
+                    )
+            ax.set_xticks(range(len(cols)), [f"agent {b}" if b != NONE else b for b in cols])
+            ax.set_yticks(range(len(faulty)), [f"agent {j}" for j in faulty])
+            ax.tick_params(labelsize=6, length=0)
+            ax.tick_params(axis="x", labelrotation=45)
+            ax.set_title(
+                f"{family.kind}\n{size_text(size)} [{SIZE_UNITS.get(family.kind, '-')}]",
+                fontsize=7,
+            )
+    fig.supxlabel("blamed (alarm up during the fault)", fontsize=8)
+    fig.supylabel("faulty agent", fontsize=8)
+    fig.suptitle(
+        f"Isolation of {method} ({METHOD_TITLES.get(method, method)})\nper fault kind and size,"
+        " in % of the faulty agent's runs",
+        fontsize=9,
+    )
+    if image is not None:
+        bar = fig.colorbar(image, ax=axes, shrink=0.6, aspect=30)
+        bar.set_label("% of the faulty agent's runs", fontsize=7)
+        bar.ax.tick_params(labelsize=6)
+    path = out / f"confusion_by_size_{method}.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def delays_by_kind(run: CampaignRun) -> dict[str, dict[str, list[float]]]:

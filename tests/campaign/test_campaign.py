@@ -131,7 +131,12 @@ def test_interrupted_campaign_resumes_without_redoing_units(
     report, summary = write_report(campaign, system.agent_ids, third, out)
     text = report.read_text(encoding="utf-8")
     assert "## Main table" in text and "| kalman | jam |" in text
-    for png in ("detection_vs_size.png", "delays.png", "confusion.png"):
+    for png in (
+        "detection_vs_size.png",
+        "delays.png",
+        "confusion.png",
+        "confusion_by_size_bit.png",
+    ):
         assert (out / png).stat().st_size > 1000
     # A 0.1 step and a jam are found by the deployed filter on every run.
     assert summary["methods"]["discrete"]["kinds"]["step"]["sizes"]["0.1"]["detection_rate"] == 1
@@ -288,5 +293,10 @@ def test_figures_are_written_when_no_method_detected_anything(
     run = CampaignRun(calibration={"methods": {m: {} for m in campaign.methods}}, results=[])
     summary = summarise(campaign, system.agent_ids, run)
     paths = figures(campaign, summary, system.agent_ids, tmp_path, {})
-    assert [p.name for p in paths] == ["detection_vs_size.png", "delays.png", "confusion.png"]
+    assert [p.name for p in paths] == [
+        "detection_vs_size.png",
+        "delays.png",
+        "confusion.png",
+        *[f"confusion_by_size_{m}.png" for m in campaign.methods],
+    ]
     assert all(p.stat().st_size > 1000 for p in paths)

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 from gateway.campaign.load import campaign_from_mapping
-from gateway.campaign.report import summarise
+from gateway.campaign.report import figures, markdown, summarise
 from gateway.campaign.run import CampaignRun
 from gateway.campaign.spec import Campaign
 
@@ -85,3 +86,27 @@ def test_per_size_matrices_keep_the_undetectable_size_apart() -> None:
     assert discrete["confusion"]["1"] == {"1": 2 * SEEDS, "2": 0, "3": 0, "none": SEEDS}
     jam = summary["methods"]["bit"]["confusion_by_size"]["jam 1 [no size]"]
     assert jam["confusion"]["1"] == {"1": SEEDS, "2": SEEDS, "3": 0, "none": 0}
+
+
+def test_per_size_report_section_and_figures(tmp_path: Path) -> None:
+    campaign, run = _run()
+    summary = summarise(campaign, AGENTS, run)
+    paths = figures(campaign, summary, AGENTS, tmp_path, {})
+    per_size = [p.name for p in paths if p.name.startswith("confusion_by_size_")]
+    assert per_size == ["confusion_by_size_discrete.png", "confusion_by_size_bit.png"]
+    assert all((tmp_path / name).stat().st_size > 1000 for name in per_size)
+    text = markdown(campaign, summary, AGENTS, [], paths)
+    pooled = text.index("## Isolation: confusion matrices (all fault kinds and sizes)")
+    section = text.index("## Isolation per fault kind and size")
+    assert pooled < section < text.index("## Figures")
+    header = "| method | faulty | runs | agent 1 | agent 2 | agent 3 | none |"
+    small = text.index("### step 0.003 [cmd]")
+    large = text.index("### step 0.1 [cmd]")
+    jam = text.index("### jam 1 [no size]")
+    assert section < small < large < jam
+    assert header in text[small:large]
+    assert "| discrete | agent 1 | 4 | 0 % | 0 % | 0 % | 100 % |" in text[small:large]
+    assert "| discrete | agent 3 | 4 | 0 % | 0 % | 100 % | 0 % |" in text[large:jam]
+    # bit blames agents 1 and 2 on every run of agent 1's jam: 100 % in both columns.
+    assert "| bit | agent 1 | 4 | 100 % | 100 % | 0 % | 0 % |" in text[jam:]
+    assert "![confusion_by_size_bit](confusion_by_size_bit.png)" in text
