@@ -150,6 +150,8 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
             "kinds": kinds,
             "all": _cell([r for rs in all_rows.values() for r in rs]),
             "confusion": {str(j): row for j, row in confusion(all_rows, agent_ids).items()},
+            # What the pooled matrix's rows are percentages of: each faulty agent's runs.
+            "confusion_runs": {str(j): len(rs) for j, rs in sorted(all_rows.items())},
             # The same matrix per fault kind and size, keyed by size_label, with the runs of
             # each faulty agent (what a cell is a percentage of).
             "confusion_by_size": {
@@ -529,11 +531,13 @@ def figures(
             for j in agent_ids
         ]
         # In percent of the faulty agent's runs (a row), with the count.
-        percent = [[100.0 * v / (sum(row) or 1) for v in row] for row in counts]
+        percent = pooled_percent(summary["methods"][m], agent_ids)
         ax.imshow(percent, cmap="Blues", vmin=0, vmax=100)
         for r, row in enumerate(counts):
             for c, v in enumerate(row):
-                ax.text(c, r, f"{percent[r][c]:.0f}%\n({v})", ha="center", va="center", fontsize=6)
+                p = percent[r][c]
+                text = "-" if math.isnan(p) else f"{p:.0f}%\n({v})"
+                ax.text(c, r, text, ha="center", va="center", fontsize=6)
         ax.set_xticks(range(len(cols)), [f"agent {c}" if c != NONE else c for c in cols])
         ax.set_yticks(range(len(agent_ids)), [f"agent {j}" for j in agent_ids])
         ax.tick_params(labelsize=7)
@@ -550,6 +554,18 @@ def figures(
     for m in methods:
         paths.append(_confusion_by_size_figure(plt, campaign, summary, m, agent_ids, out))
     return paths
+
+
+def pooled_percent(method: Mapping[str, Any], agent_ids: Sequence[int]) -> list[list[float]]:
+    """A method's pooled confusion matrix in percent of each faulty agent's runs (rows:
+    ``agent_ids``, NaN for an agent without runs; columns: the agents, then ``none``)."""
+    cols = [*[str(j) for j in agent_ids], NONE]
+    rows = []
+    for j in agent_ids:
+        runs = method.get("confusion_runs", {}).get(str(j), 0)
+        pct = percent_of_runs(method["confusion"].get(str(j), dict.fromkeys(cols, 0)), runs)
+        rows.append([pct[c] for c in cols])
+    return rows
 
 
 def _faulty_agents(

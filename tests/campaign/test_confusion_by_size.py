@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from gateway.campaign.load import campaign_from_mapping
-from gateway.campaign.report import figures, markdown, summarise
+from gateway.campaign.report import figures, markdown, pooled_percent, summarise
 from gateway.campaign.run import CampaignRun
 from gateway.campaign.spec import Campaign
 
@@ -110,3 +113,15 @@ def test_per_size_report_section_and_figures(tmp_path: Path) -> None:
     # bit blames agents 1 and 2 on every run of agent 1's jam: 100 % in both columns.
     assert "| bit | agent 1 | 4 | 100 % | 100 % | 0 % | 0 % |" in text[jam:]
     assert "![confusion_by_size_bit](confusion_by_size_bit.png)" in text
+
+
+def test_pooled_matrix_is_in_percent_of_runs_not_of_blames() -> None:
+    """bit blames agents 1 and 2 on agent 1's jam: 16 blames in 12 runs of agent 1."""
+    campaign, run = _run()
+    bit = summarise(campaign, AGENTS, run)["methods"]["bit"]
+    assert bit["confusion"]["1"] == {"1": 2 * SEEDS, "2": SEEDS, "3": 0, "none": SEEDS}
+    assert bit["confusion_runs"] == {"1": 3 * SEEDS, "3": 3 * SEEDS}
+    agent1, agent2, agent3 = pooled_percent(bit, AGENTS)
+    assert agent1 == pytest.approx([200 / 3, 100 / 3, 0, 100 / 3])
+    assert all(math.isnan(p) for p in agent2)  # agent 2 was never faulty
+    assert agent3 == pytest.approx([0, 0, 200 / 3, 100 / 3])
