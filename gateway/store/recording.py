@@ -101,8 +101,9 @@ def run_layout(
     monitored agents).
 
     ``Diagnosis``: per gateway its residuals against their thresholds (nothing else in that
-    view) over its verdict timeline per agent, below a timeline per faulty agent it
-    monitors of the scenario's faults where it is known (``/scenario/agent_<j>``: when it is injected). Live (``demo``, the rig, ``replay``) also:
+    view) over its verdict timeline per agent, with (where the scenario is known) a timeline
+    per faulty agent it monitors of when its fault is injected (``/scenario/agent_<j>``).
+    Live (``demo``, the rig, ``replay``) also:
     ``Positions and bus`` (per gateway the positions it received over its frame health:
     received, missing, late, invalid per source, and bad frames) and ``Timing`` (SYNC-to-
     position latency, deadline misses, SYNC period, fault-to-status). Offline (``simulate``):
@@ -114,7 +115,7 @@ def run_layout(
                 "TimeSeries",
                 f"Gateway {i}: residuals vs thresholds",
                 tuple(f"/agent_{i}/{e}" for e in DIAGNOSIS_ENTITIES),
-                share=2.0,
+                share=1.25,  # its verdict view below holds up to two timelines per agent
             ),
             ViewSpec(
                 "StateTimeline",
