@@ -102,6 +102,7 @@ class CycleReport:
     changed: bool
     events: tuple[str, ...]
     test_failed: int = 0  # bit q: the per-cycle decision about member q failed this cycle
+    commands: FloatArray | None = None  # (m,) the SYNC's commands to the members; None: none
 
     @property
     def fault_mask(self) -> int:
@@ -471,7 +472,7 @@ class GatewayMonitor:
         self.recovery.evaluated()
         confirmed = self.confirmation.step(alarm, self._all_available)
         states = [AgentState.FAULT if a else AgentState.OK for a in confirmed.tolist()]
-        return self._report(cycle, p.timestamp, positions, z, r, states, [], alarm)
+        return self._report(cycle, p.timestamp, positions, z, r, states, [], alarm, u)
 
     def _process(self, cycle: int, p: _Pending) -> CycleReport:
         if self._steady(p):
@@ -566,7 +567,7 @@ class GatewayMonitor:
         states = [
             AgentState.FAULT if (judged[q] and confirmed[q]) else s for q, s in enumerate(states)
         ]
-        return self._report(cycle, p.timestamp, positions, z, r, states, events, alarm)
+        return self._report(cycle, p.timestamp, positions, z, r, states, events, alarm, u)
 
     def _report(
         self,
@@ -578,9 +579,11 @@ class GatewayMonitor:
         states: list[AgentState],
         events: list[str],
         failed: NDArray[np.bool_],
+        u: FloatArray | None,
     ) -> CycleReport:
         """The cycle's verdicts become the monitor's; a change to or from FAULT is an event.
-        ``failed``: the per-cycle decision (``test_failed``)."""
+        ``failed``: the per-cycle decision (``test_failed``); ``u``: the ``(1, m)`` commands
+        (None: no valid SYNC)."""
         if self._notes:
             events = [*self._notes, *events]
             self._notes.clear()
@@ -605,6 +608,7 @@ class GatewayMonitor:
             changed=changed,
             events=tuple(events),
             test_failed=_bits(failed) if failed.any() else 0,
+            commands=None if u is None else u[0],
         )
 
     @property

@@ -103,9 +103,9 @@ def run_layout(
     ``Diagnosis``: per gateway its residuals against their thresholds (nothing else in that
     view) over its verdict timeline per agent, with (where the scenario is known) a timeline
     per faulty agent it monitors of when its fault is injected (``/scenario/agent_<j>``).
-    Live (``demo``, the rig, ``replay``) also:
-    ``Positions and bus`` (per gateway the positions it received over its frame health:
-    received, missing, late, invalid per source, and bad frames) and ``Timing`` (SYNC-to-
+    Live (``demo``, the rig, ``replay``) also: ``Positions and bus`` (per gateway the
+    commands and positions it received over its frame health: received, missing, late,
+    invalid per source, and bad frames) and ``Timing`` (SYNC-to-
     position latency, deadline misses, SYNC period, fault-to-status). Offline (``simulate``):
     ``Positions and faults``. ``Events``: every verdict change of every gateway, one line each.
     """
@@ -130,7 +130,9 @@ def run_layout(
         tabs["Positions and bus"] = [
             [
                 ViewSpec(
-                    "TimeSeries", f"Gateway {i}: positions received", (f"/agent_{i}/positions",)
+                    "TimeSeries",
+                    f"Gateway {i}: commands and positions received",
+                    (f"/agent_{i}/commands", f"/agent_{i}/positions"),
                 ),
                 ViewSpec(
                     "TimeSeries",
@@ -244,29 +246,37 @@ def series_style(rec: rr.RecordingStream, entity: str, names: Sequence[str]) -> 
     rr.log(entity, rr.SeriesLines(names=list(names)), static=True, recording=rec)
 
 
+def agent_lines(
+    rec: rr.RecordingStream, entity: str, members: Sequence[int], what: str, width: float
+) -> None:
+    """Name each series of ``entity`` (one per member) ``"<what>, agent <j>"`` and draw it in
+    agent ``j``'s colour (the same in every gateway's views), ``width`` points wide."""
+    colours = np.array(
+        [SERIES_COLOURS[(j - 1) % len(SERIES_COLOURS)] for j in members], dtype=np.uint32
+    )
+    rr.log(
+        entity,
+        rr.SeriesLines(
+            names=[f"{what}, agent {j}" for j in members],
+            colors=colours,
+            widths=[width] * len(members),
+        ),
+        static=True,
+        recording=rec,
+    )
+
+
 def diagnosis_style(rec: rr.RecordingStream, gateway: int, members: Sequence[int]) -> None:
     """Names and colours of a gateway's residuals and thresholds (each agent's residual and
     its two thresholds in one colour, the thresholds thinner; Rerun's series lines have no
     dashes) and the named, coloured states of its verdict timelines."""
-    colours = np.array(
-        [SERIES_COLOURS[(j - 1) % len(SERIES_COLOURS)] for j in members], dtype=np.uint32
-    )
     base = f"/agent_{gateway}"
     for entity, what, width in (
         ("residual", "r", 2.0),
         ("threshold_upper", "upper threshold", 1.0),
         ("threshold_lower", "lower threshold", 1.0),
     ):
-        rr.log(
-            f"{base}/{entity}",
-            rr.SeriesLines(
-                names=[f"{what}, agent {j}" for j in members],
-                colors=colours,
-                widths=[width] * len(members),
-            ),
-            static=True,
-            recording=rec,
-        )
+        agent_lines(rec, f"{base}/{entity}", members, what, width)
     configuration = rr.StateConfiguration(
         values=[name for name, _ in VERDICTS.values()],
         labels=[name for name, _ in VERDICTS.values()],
@@ -486,7 +496,8 @@ SLOW_EVERY = 10  # cycles between two rows of the slowly changing entities (the 
 class GatewayRecorder:
     """Live recording of one gateway: buffered per cycle, sent as columns every ``batch``.
 
-    Entities (under ``/agent_<i>``): ``positions``, ``z``, ``residual``, ``threshold_upper``,
+    Entities (under ``/agent_<i>``): ``positions``, ``commands`` (the SYNC's, NaN where it
+    was missing or invalid), ``z``, ``residual``, ``threshold_upper``,
     ``threshold_lower``, ``state`` (verdict codes, see the DBC; ``FAULT`` is the confirmed
     state), ``verdict/agent_<j>`` (the same as named state changes, a row per change, and a
     line per change under ``/events/gateway_<i>``), ``test_failed`` (1 where the per-cycle
@@ -554,8 +565,11 @@ class GatewayRecorder:
         base = f"/agent_{agent_id}"
         names = [f"agent {j}" for j in self.members]
         diagnosis_style(self.rec, agent_id, self.members)
-        for entity in ("z", "positions", "state", "test_failed"):
+        for entity in ("z", "state", "test_failed"):
             series_style(self.rec, f"{base}/{entity}", names)
+        agent_lines(self.rec, f"{base}/positions", self.members, "y", 2.0)
+        agent_lines(self.rec, f"{base}/commands", self.members, "u", 1.0)
+        self._no_commands = np.full(len(self.members), np.nan)  # a cycle without a valid SYNC
         timing = f"/timing/agent_{agent_id}"
         for j in self.members:
             series_style(self.rec, f"{timing}/sync_to_position/agent_{j}", ["p50", "p99", "max"])
@@ -570,6 +584,8 @@ class GatewayRecorder:
         row.setdefault("residual", []).append(report.residual)
         row.setdefault("z", []).append(report.z)
         row.setdefault("positions", []).append(report.positions)
+        commands = report.commands
+        row.setdefault("commands", []).append(self._no_commands if commands is None else commands)
         row.setdefault("state", []).append(np.array([float(s) for s in report.states]))
         self._failed.append(report.test_failed)
         if report.cycle % SLOW_EVERY == 0:

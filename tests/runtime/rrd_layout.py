@@ -97,9 +97,8 @@ def shown(query: tuple[str, ...], logged: set[str]) -> set[str]:
     }
 
 
-def _column(path: Path, entity: str, column: str) -> list[tuple[int, str]]:
-    """``(cycle, value)`` of the first value of ``column`` in each row of ``entity``, in
-    cycle order (stable)."""
+def series(path: Path, entity: str, column: str = "Scalars:scalars") -> list[tuple[int, Any]]:
+    """``(cycle, values)`` of each row of ``column`` of ``entity``, in cycle order (stable)."""
     reader = RrdReader(path)
     out = []
     for chunk in reader.stream():
@@ -109,8 +108,13 @@ def _column(path: Path, entity: str, column: str) -> list[tuple[int, str]]:
         names = batch.schema.names
         cycles = batch.column(names.index("cycle")).to_pylist()
         values = batch.column(names.index(column)).to_pylist()
-        out += [(c, v[0]) for c, v in zip(cycles, values, strict=True)]
+        out += list(zip(cycles, values, strict=True))
     return sorted(out, key=lambda row: row[0])
+
+
+def _column(path: Path, entity: str, column: str) -> list[tuple[int, str]]:
+    """``(cycle, value)`` of the first value of ``column`` in each row of ``entity``."""
+    return [(c, v[0]) for c, v in series(path, entity, column)]
 
 
 def state_changes(path: Path, entity: str) -> list[tuple[int, str]]:

@@ -17,6 +17,7 @@ import rerun as rr
 from rrd_layout import (
     chunk_counts,
     entities,
+    series,
     shown,
     state_changes,
     text_lines,
@@ -26,7 +27,7 @@ from rrd_layout import (
 
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
-from gateway.runtime.rig import build_and_run
+from gateway.runtime.rig import build_and_run, scenario_signals
 from gateway.sim.scenario import FaultSpec, Scenario
 from gateway.store.recording import record_scenario, record_simulation
 from gateway.synthesis.design import FilterDesign
@@ -54,7 +55,10 @@ def expected_live_views(members: dict[int, tuple[int, ...]]) -> dict[str, tuple[
             "StateTimeline",
             {f"{base}/verdict/agent_{j}" for j in agents},
         )
-        out[f"Gateway {i}: positions received"] = ("TimeSeries", {f"{base}/positions"})
+        out[f"Gateway {i}: commands and positions received"] = (
+            "TimeSeries",
+            {f"{base}/commands", f"{base}/positions"},
+        )
         out[f"Gateway {i}: frame health (received, missing, late, invalid)"] = (
             "TimeSeries",
             {f"{base}/health/command", f"{base}/bad_frames"}
@@ -107,6 +111,21 @@ def test_every_gateway_file_of_a_run_has_the_whole_runs_views_each_showing_its_e
         # around its time cursor): 3,000 cycles pushed once a second are one chunk an entity.
         counts = chunk_counts(f)
         assert counts[f"/agent_{f.stem[-1]}/residual"] == 1, counts
+    # The commands each gateway took from the SYNC, per agent: the same in every gateway, on
+    # every cycle of the run (no SYNC was lost), and moving (the scenario's commands).
+    sent = scenario_signals(system, SCENARIO).u[:, 0, :]
+    taken = {
+        i: dict(series(tmp_path / f"gateway_{i}.rrd", f"/agent_{i}/commands")) for i in GATEWAYS
+    }
+    assert all(len(t) == 3000 for t in taken.values()), {i: len(t) for i, t in taken.items()}
+    for j in (1, 2, 3):
+        per_gateway = {
+            i: [taken[i][k][members[i].index(j)] for k in sorted(taken[i])] for i in GATEWAYS
+        }
+        assert per_gateway[1] == per_gateway[2] == per_gateway[3], j
+        # The FCC's commands, to the resolution of their DBC signal.
+        np.testing.assert_allclose(per_gateway[1], sent[: len(per_gateway[1]), j - 1], atol=5e-4)
+        assert np.ptp(per_gateway[1]) > 0.01, j
     # The verdict timelines hold named states: gateway 1 sees agent 1's step at 2 s (cycle
     # 2000) and raises it within the persistence, agent 2 stays OK after the warm-up.
     changes = state_changes(files[0], "/agent_1/verdict/agent_1")
