@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import itertools
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -84,6 +85,26 @@ def start_demo(out: Path, artifacts: tuple[Path, Path], *extra: str) -> subproce
         stderr=subprocess.STDOUT,
         text=True,
     )
+
+
+def running(demo: subprocess.Popen[str], mark: str, timeout: float) -> list[str]:
+    """The demo's output lines up to the first that starts with ``mark`` (it is still running
+    then); fails after ``timeout`` seconds, or at the end of its output, without one."""
+    assert demo.stdout is not None
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([demo.stdout], [], [], 1.0)
+        if not ready:
+            continue
+        line = demo.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if line.startswith(mark):
+            return lines
+    tail = "".join(lines)[-3000:]
+    raise AssertionError(f"expected a line starting {mark!r} within {timeout:g} s, got:\n{tail}")
 
 
 def children(pid: int) -> list[int]:
@@ -275,9 +296,13 @@ def test_one_process_per_node_stops_cleanly_on_sigterm(
     demo = start_demo(out, artifacts)
     try:
         nodes = assert_isolated(demo, 7)  # 3 gateways, 3 ECUs, the FCC
-        time.sleep(10.0)  # the FCC's start-up, then several seconds of the loop
+        # Mid-run: once the demo's first status line says the loop is ~5 s in (cycle ~5,000),
+        # however long the FCC took to start (~9 s in a CI run, where a fixed 10 s sleep left
+        # it 877 SYNCs).
+        lines = running(demo, "demo: cycle ", timeout=120)
         demo.send_signal(signal.SIGTERM)
-        output, _ = demo.communicate(timeout=60)
+        rest, _ = demo.communicate(timeout=60)
+        output = "".join(lines) + rest
     finally:
         if demo.poll() is None:
             demo.kill()
