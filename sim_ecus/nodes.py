@@ -100,6 +100,8 @@ class EcuNode:
         self.bad_commands = 0  # commands that failed their CRC/length/range checks
         self.sync_check = SequenceReceiver(codec.counters)  # refused: out of sequence
         self.last_activity: float | None = None  # monotonic time of the last command
+        # The only frames it looks at (the embedded bus's receive filter).
+        self.frame_ids = frozenset({codec.frame_id("command")})
 
     def _unwrap(self, counter: int) -> int:
         return self.codec.counters.cycle.unwrap(counter, self.cycle)
@@ -177,6 +179,7 @@ class EcuGroup:
         self.ecus = tuple(ecus)
         self.codec = ecus[0].codec
         self._command_id = self.codec.frame_id("command")
+        self.frame_ids = frozenset({self._command_id})  # the embedded bus's receive filter
 
     @property
     def last_activity(self) -> float | None:

@@ -14,6 +14,7 @@ import can
 import can.interfaces.virtual
 import pytest
 
+from gateway.bus.embedded import open_channels as embedded_channels
 from gateway.fdi.decision import Persistence
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
@@ -102,6 +103,8 @@ def no_leaks() -> Iterator[None]:
     assert not unclosed.seen, f"buses not shut down: {unclosed.seen}"
     open_channels = dict(can.interfaces.virtual.channels)
     assert not open_channels, f"virtual CAN channels left open: {sorted(open_channels)}"
+    embedded = embedded_channels()
+    assert not embedded, f"embedded CAN channels left open: {embedded!r}"
     extra_threads = [t for t in threading.enumerate() if t.ident not in threads and t.is_alive()]
     assert not extra_threads, f"threads left running: {extra_threads}"
     extra_children = _children() - children

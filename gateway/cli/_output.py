@@ -227,6 +227,7 @@ class VerdictEvents:
         self.changes = 0
         self._sync = codec.frame_id("command")
         self._status = frozenset(codec.frame_id("status", g) for g in codec.agents)
+        self.frame_ids: frozenset[int] | None = self._status | {self._sync}  # the bus's filter
         self._cycle: int | None = None  # the SYNC's, unwrapped
         self._verdicts = VerdictTracker()
         self._started = clock()

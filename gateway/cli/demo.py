@@ -1,4 +1,4 @@
-"""``hil-fdi demo``: the whole rig, on the embedded virtual bus or one process per node.
+"""``hil-fdi demo``: the whole rig, on the embedded zero-copy bus or one process per node.
 
 The verdicts are read off the gateways' status frames on the bus (``docs/frames.md``), the loop
 runs at the FCC's SYNC (``docs/timing.md``).
@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gateway.bus.codec import FrameCodec
+from gateway.bus.embedded import INTERFACE as EMBEDDED_INTERFACE
 from gateway.bus.load import BusPlan
 from gateway.cli._options import (
     add_bus_arguments,
@@ -113,6 +114,12 @@ def _seed(text: str) -> int:
     return value
 
 
+def _embedded(args: argparse.Namespace) -> bool:
+    """Every node in this process: no ``--interface/--channel``, or ``--interface
+    hil-embedded`` (its ``--channel`` names the in-process bus)."""
+    return args.interface == EMBEDDED_INTERFACE or (args.interface is None and args.channel is None)
+
+
 def _bus_jitter(args: argparse.Namespace) -> BusJitter | None:
     """The jitter ``--jitter/--drop/--jitter-seed`` ask for (``None``: none), or a usage
     error: they are for the embedded bus only, and a seed alone injects nothing."""
@@ -121,7 +128,7 @@ def _bus_jitter(args: argparse.Namespace) -> BusJitter | None:
             args.usage_error("--jitter-seed: expected with --jitter or --drop, got it alone")
         return None
     given = [f"--{n} {v}" for n, v in (("interface", args.interface), ("channel", args.channel))]
-    if args.interface is not None or args.channel is not None:
+    if not _embedded(args):
         args.usage_error(
             "--jitter/--drop: expected the embedded bus (no --interface/--channel), got"
             f" {' '.join(g for g in given if not g.endswith(' None'))}: a real bus has its own"
@@ -213,7 +220,7 @@ def _print_summary(
 
 def _do_demo(args: argparse.Namespace) -> int:
     jitter = _bus_jitter(args)
-    embedded = args.interface is None and args.channel is None
+    embedded = _embedded(args)
     if embedded and (args.group_ecus or args.group_gateways or args.rt_priority is not None):
         args.usage_error(
             "--group-ecus/--group-gateways/--rt-priority: expected --interface/--channel"
@@ -285,10 +292,10 @@ def _run_demo(
     stop: threading.Event,
 ) -> int:
     try:
-        if args.interface is None and args.channel is None:
+        if _embedded(args):
             note = "" if jitter is None else f", jitter seed {jitter.seed}"
             progress = ProgressLine(
-                f"demo on the embedded virtual bus ({scenario.duration:g} s{note})"
+                f"demo on the embedded zero-copy bus ({scenario.duration:g} s{note})"
             )
             codec = FrameCodec(agents=system.agent_ids)
             watcher = TimingWatcher(codec, system.frame_period)
@@ -306,6 +313,7 @@ def _run_demo(
                 jitter=jitter,
                 listeners=[watcher, events],
                 stop=stop,
+                channel=args.channel or "hil-fdi",
             )
             if stop.is_set():
                 print(_stopped(run.cycles, run.signals.cycles, system.frame_period))
@@ -542,9 +550,9 @@ def add_subparser(subparsers: Subparsers) -> None:
         "demo",
         help="the whole rig: FCC, 3 ECUs, 3 gateways, summary table",
         description="Run the paper scenario (cut at 44 s) through the FCC, the"
-        " ECUs and the gateways. Default: all nodes in this process on"
-        " python-can's embedded virtual bus. With --interface/--channel: one"
-        " process per node on that bus (e.g. socketcan vcan0). --jitter and --drop"
+        " ECUs and the gateways. Default (or --interface hil-embedded): all nodes in"
+        " this process on the embedded zero-copy bus. With another --interface or a"
+        " --channel: one process per node on that bus (e.g. socketcan vcan0). --jitter and --drop"
         " delay or drop ECU position frames on the embedded bus, seeded (not in real"
         " time: the loop stays as fast as the CPU allows).",
     )

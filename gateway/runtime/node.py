@@ -2,9 +2,11 @@
 
 The bus is always passed in (a ``can.BusABC``); only the CLI creates buses. Two ways to run:
 
-* :func:`run_embedded`: every node in one thread on python-can's in-process ``virtual`` bus,
-  each with its own bus object, stepped cycle by cycle (the FCC's SYNC is the clock; nodes
-  only talk through the bus). Runs as fast as the CPU allows.
+* :func:`run_embedded`: every node in one thread on the in-process zero-copy bus
+  (:class:`gateway.bus.embedded.EmbeddedBus`, python-can interface ``hil-embedded``), each
+  with its own bus object that receives only the ids the node needs, stepped cycle by cycle
+  (the FCC's SYNC is the clock; nodes only talk through the bus). Runs as fast as the CPU
+  allows.
 * :func:`run_fcc`, :func:`run_node`: one node per process on any python-can bus, in real
   time (the FCC sends a SYNC every period).
 
@@ -15,9 +17,11 @@ recorded log to the same :class:`GatewayNode` with the log's timestamps as its c
 
 from __future__ import annotations
 
+import copy
 import signal
 import threading
 import time
+import weakref
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -27,8 +31,11 @@ from typing import Protocol
 
 import can
 import numpy as np
+from can.typechecking import CanFilter
 
 from gateway.bus.codec import FrameCodec
+from gateway.bus.embedded import INTERFACE as EMBEDDED_INTERFACE
+from gateway.bus.embedded import EmbeddedBus
 from gateway.bus.frames import BadFrameError, CommandFrame, Frame, PositionFrame, StatusFrame
 from gateway.bus.health import FrameCounters
 from gateway.bus.protocol import AgentState
@@ -170,6 +177,9 @@ class GatewayNode:
         self._last_sync: float | None = None
         self._last_lost: float | None = None
         self.last_activity: float | None = None  # clock time of the last SYNC
+        # None: every frame. A gateway's counters are the bus's health as it sees it (bad and
+        # foreign frames from any sender, the other gateways' frames), so it hears everything.
+        self.frame_ids: frozenset[int] | None = None
         self._residual_capacity = codec.residual_capacity(self.agent)
         self.telemetry = GatewayTelemetry.for_monitor(monitor)
         self.timing_period = timing_period
@@ -351,6 +361,7 @@ class StatusObserver:
         self.frames: list[tuple[float, StatusFrame]] = []
         self.bad = 0
         self._ids = frozenset(codec.frame_id("status", j) for j in codec.agents)
+        self.frame_ids: frozenset[int] | None = self._ids  # the only frames it looks at
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         if msg.arbitration_id not in self._ids:
@@ -365,13 +376,30 @@ class StatusObserver:
         return []
 
 
-# --- embedded: all nodes in one thread on the virtual bus ---------------------------------------
+# --- embedded: all nodes in one thread on the embedded bus --------------------------------------
 
 
 class Listener(Protocol):
-    """Anything that takes frames off a bus and may answer with frames."""
+    """Anything that takes frames off a bus and may answer with frames.
+
+    It must not change a frame it is given: on the embedded bus every node gets the same
+    message object. A node with a ``frame_ids`` attribute (a set of arbitration ids, or None
+    for every frame) gets only those frames on the embedded bus; without one, every frame.
+    """
 
     def on_message(self, msg: can.Message) -> list[can.Message]: ...
+
+
+def receive_filters(node: object) -> list[CanFilter] | None:
+    """python-can ``can_filters`` for the ids ``node`` needs (its ``frame_ids``; None: all).
+
+    Each filter matches one whole arbitration id, standard or extended, as the nodes' own
+    ``msg.arbitration_id`` tests do.
+    """
+    ids: Iterable[int] | None = getattr(node, "frame_ids", None)
+    if ids is None:
+        return None
+    return [CanFilter(can_id=i, can_mask=0x1FFFFFFF) for i in sorted(ids)]
 
 
 Node = EcuNode | GatewayNode | StatusObserver | Listener
@@ -413,8 +441,15 @@ def run_embedded(
     start_time: float | None = None,
     jitter: BusJitter | None = None,
     bus_faults: Sequence[BusFaultRule] = (),
+    interface: str = EMBEDDED_INTERFACE,
 ) -> EmbeddedRun:
-    """Run ``cycles`` SYNC cycles with every node on its own ``virtual`` bus object.
+    """Run ``cycles`` SYNC cycles with every node on its own bus object of ``interface``.
+
+    The bus is the zero-copy :class:`~gateway.bus.embedded.EmbeddedBus` by default (a test may
+    name python-can's ``virtual`` to compare, unfiltered). Each node's embedded bus object has
+    the receive filters of its ``frame_ids`` (:func:`receive_filters`): an ECU gets the SYNC
+    only, the observer the status frames, a gateway every frame. Every receiver gets the sent
+    message object itself, so no node may change a frame it received.
 
     ``nodes[0]`` shares its bus object with the FCC, so it must be a node that does not need
     the commands (the :class:`StatusObserver`).
@@ -444,15 +479,17 @@ def run_embedded(
     them), also with ``jitter``: a delayed frame is stamped when it is sent. ``start_time``
     defaults to the wall clock when the run starts.
     """
-    buses = [
-        can.Bus(
-            interface="virtual",
-            channel=channel,
-            receive_own_messages=False,
-            preserve_timestamps=True,
-        )
-        for _ in nodes
-    ]
+
+    # The embedded bus is built here, not looked up through its entry point: it works from a
+    # source tree whose installed metadata predates the plugin.
+    def open_bus(node: Node) -> can.BusABC:
+        if interface == EMBEDDED_INTERFACE:
+            return EmbeddedBus(channel, receive_filters(node), preserve_timestamps=True)
+        # No filters here: python-can filters in recv(), and recv(timeout=0) gives up at the
+        # first frame that does not pass (the drain below would stop short).
+        return can.Bus(channel, interface, receive_own_messages=False, preserve_timestamps=True)
+
+    buses = [open_bus(node) for node in nodes]
     # The FCC sends on the first node's bus object: that node hears everything else, and no
     # bus object fills up with frames that nobody reads.
     fcc_bus = buses[0]
@@ -474,13 +511,23 @@ def run_embedded(
         if log is not None:
             log(out)
 
+    # The frames the injector gave back as they were offered: a duplicate of one of them goes
+    # out as a copy, so the receivers of the first keep its timestamp (the bus does not copy).
+    offered: weakref.WeakSet[can.Message] = weakref.WeakSet()
+
     def send(
         injector: FaultInjector[tuple[can.BusABC, can.Message]],
         frames: list[tuple[RawFrame, tuple[can.BusABC, can.Message] | None]],
     ) -> None:
         for frame, tag in frames:
             bus, like = (fcc_bus, None) if tag is None else tag
-            put(bus, message_of(frame, like))
+            out = message_of(frame, like)
+            if out is like:
+                if out in offered:
+                    out = copy.copy(out)
+                else:
+                    offered.add(out)
+            put(bus, out)
 
     def offer(bus: can.BusABC, out: can.Message, k: int) -> None:
         if injector is None or not injector.watches(out.arbitration_id):

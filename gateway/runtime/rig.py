@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gateway.bus.codec import FrameCodec
+from gateway.bus.embedded import INTERFACE as EMBEDDED_INTERFACE
 from gateway.bus.protocol import AgentState
 from gateway.fdi.monitor import GatewayMonitor, MonitorConfig
 from gateway.fdi.thresholds import Thresholds
@@ -126,8 +127,13 @@ def build_and_run(
     jitter: BusJitter | None = None,
     stop: threading.Event | None = None,
     connect: str | None = None,
+    interface: str = EMBEDDED_INTERFACE,
+    start_time: float | None = None,
 ) -> HilRun:
-    """Run ``scenario`` (seed ``scenario.seed``) through every node on the virtual bus.
+    """Run ``scenario`` (seed ``scenario.seed``) through every node on the embedded bus.
+
+    ``interface`` and ``start_time`` go to :func:`gateway.runtime.node.run_embedded` (python-can's
+    ``virtual`` bus instead of the zero-copy one; the bus clock's start, default the wall clock).
 
     ``stop`` set: the run ends after the cycle under way (:attr:`HilRun.cycles` says how many
     ran); the recordings are closed as at the end.
@@ -175,6 +181,8 @@ def build_and_run(
             jitter=jitter,
             stop=stop,
             bus_faults=scenario.bus_faults,
+            interface=interface,
+            start_time=start_time,
         )
     finally:
         for g in gateways.values():

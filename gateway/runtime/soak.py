@@ -2,7 +2,7 @@
 
 :class:`InProcessRig` wires the FCC, the ECUs and the gateways frame by frame in one thread, in
 the order the embedded bus delivers them (:func:`gateway.runtime.node.run_embedded`), without
-python-can's ``virtual`` bus: every frame a node sends is handed to every other node before the
+any bus object: every frame a node sends is handed to every other node before the
 next one, the SYNC of cycle ``k`` is stamped ``start + k T`` and each later frame 1 µs after
 the one before. An optional :class:`FaultInjector` is offered every frame with ``k`` and
 ``k T``, and its held and flood frames go out right after the SYNC, as on the embedded bus.

@@ -26,6 +26,7 @@ class TimingWatcher:
         self._ids = frozenset(
             [codec.frame_id("command"), *(codec.frame_id("position", j) for j in codec.agents)]
         )
+        self.frame_ids: frozenset[int] | None = self._ids  # the embedded bus's receive filter
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         if msg.arbitration_id not in self._ids:

@@ -67,8 +67,14 @@ def test_every_hil_subcommand_explains_itself(capsys: pytest.CaptureFixture[str]
         assert "--connect URL" in capsys.readouterr().out, command
 
 
+@pytest.mark.parametrize(
+    "bus", [[], ["--interface", "hil-embedded", "--channel", "demo-test"]], ids=["default", "named"]
+)
 def test_demo_on_the_embedded_bus_prints_the_table(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    bus: list[str],
 ) -> None:
     scenario = tmp_path / "s.yaml"
     scenario.write_text(
@@ -76,8 +82,9 @@ def test_demo_on_the_embedded_bus_prints_the_table(
         "faults:\n  - {agent: 2, kind: step, onset: 1.0, size: 0.3}\n"
     )
     monkeypatch.chdir(tmp_path)  # artifacts/ and runs/ are made here
-    code = main(["demo", "--scenario", str(scenario), "--out-dir", str(tmp_path / "run")])
+    code = main(["demo", "--scenario", str(scenario), "--out-dir", str(tmp_path / "run"), *bus])
     out, err = capsys.readouterr()
+    assert "demo on the embedded zero-copy bus" in err
     # Agent 2's fault is found by all three gateways; nothing else is blamed.
     assert code == 0, out
     # Said as it happened: each gateway's FAULT, a few cycles after the onset (cycle 1,000).
