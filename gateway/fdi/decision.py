@@ -65,14 +65,20 @@ class AlarmLatch:
         self._next = 0
         self._window = np.zeros(components, dtype=np.int64)
         self.state = np.zeros(components, dtype=bool)
+        self.raised = False  # some component's alarm is raised
+        self._none = np.zeros(components, dtype=bool)
+        self._none.flags.writeable = False
+        self._passed = 0  # cycles in a row that :meth:`step_passed` took
 
     def reset(self, component: int) -> None:
         """Forget a component's history (after its source came back)."""
         self._ring[:, component] = 0
         self._window[component] = 0
         self.state[component] = False
+        self.raised = bool(self.state.any())
 
     def step(self, exceed: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        self._passed = 0
         row = self._ring[self._next]
         self._window -= row
         row[:] = exceed
@@ -80,7 +86,20 @@ class AlarmLatch:
         self._next = (self._next + 1) % self.persistence.n
         window = self._window
         self.state = (window >= self.persistence.k) | ((window != 0) & self.state)
+        self.raised = bool(self.state.any())
         return np.array(self.state, dtype=bool)
+
+    def step_passed(self) -> NDArray[np.bool_]:
+        """:meth:`step` of a cycle on which no component exceeded. After ``n`` such cycles in a
+        row the window holds none and every alarm is clear: then nothing but the ring's
+        position moves (the array returned is read-only)."""
+        if self._passed < self.persistence.n:
+            passed = self._passed
+            alarm = self.step(self._none)
+            self._passed = passed + 1
+            return alarm
+        self._next = (self._next + 1) % self.persistence.n
+        return self._none
 
 
 class FaultConfirmation:
@@ -118,6 +137,10 @@ class FaultConfirmation:
         self.confirmed = np.zeros(components, dtype=bool)
         self.passed = np.zeros(components, dtype=np.int64)  # evaluated cycles since a failure
         self._any_confirmed = False
+        self._none = np.zeros(components, dtype=bool)
+        self._none.flags.writeable = False
+        self._all = np.ones(components, dtype=bool)
+        self._all.flags.writeable = False
 
     def step(
         self,
@@ -139,6 +162,18 @@ class FaultConfirmation:
         self.confirmed = fail | (self.confirmed & (self.passed <= self.heal_cycles))
         self._any_confirmed = bool(self.confirmed.any())
         return self.confirmed
+
+    def step_passed(self) -> NDArray[np.bool_]:
+        """:meth:`step` of a cycle on which every component was evaluated and none failed."""
+        if self._any_confirmed:
+            return self.step(self._none, self._all)
+        self.test_failed = self._none
+        self.passed += 1
+        return self.confirmed
+
+    @property
+    def any_confirmed(self) -> bool:
+        return self._any_confirmed
 
     def status(self) -> NDArray[np.uint8]:
         """The status byte per component (the bits above)."""

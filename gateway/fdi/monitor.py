@@ -126,7 +126,7 @@ class SourceHealth:
     skipped: tuple[int, int, int] | None = None
 
 
-@dataclass
+@dataclass(slots=True)
 class _Pending:
     timestamp: float
     command: dict[int, float] | None = None
@@ -142,7 +142,7 @@ def _bits(flags: NDArray[np.bool_]) -> int:
 LATE_HISTORY = 8  # cycles back a late position frame still corrects the filter
 
 
-@dataclass
+@dataclass(slots=True)
 class _Step:
     """What one decided cycle fed the filter, kept for late frames (out-of-sequence data)."""
 
@@ -189,6 +189,8 @@ class GatewayMonitor:
         self._z_map = np.zeros((m, m))
         self._z_map[:, 0] = 1.0
         self._z_map[1:, 1:] = -np.eye(m - 1)
+        self._z_map_t = np.ascontiguousarray(self._z_map.T)
+        self._all_ok = tuple(AgentState.OK for _ in self.members)
         self.health: dict[int, SourceHealth] = {s: SourceHealth() for s in (COMMAND, *self.members)}
         self._pending: dict[int, _Pending] = {}
         self._next = 0  # next cycle to process
@@ -309,8 +311,11 @@ class GatewayMonitor:
             self._late_position(agent, cycle, position)
             return []
         self.health[agent].received += 1
-        self._latest = max(self._latest, timestamp)
-        pending = self._pending.setdefault(cycle, _Pending(timestamp))
+        if timestamp > self._latest:  # noqa: PLR1730 (cheaper than the builtin, per frame)
+            self._latest = timestamp
+        pending = self._pending.get(cycle)
+        if pending is None:
+            pending = self._pending[cycle] = _Pending(timestamp)
         if agent in pending.positions or not self._alive_ok(agent, cycle, alive):
             pending.positions.pop(agent, None)
             pending.invalid.add(agent)
@@ -368,7 +373,7 @@ class GatewayMonitor:
         """``z_i`` from the positions that exist (NaN where a component lacks its own position
         or the neighbour's), and which components have both."""
         missing = np.isnan(positions)
-        z = np.where(missing, 0.0, positions) @ self._z_map.T
+        z = np.where(missing, 0.0, positions) @ self._z_map_t
         z[missing[0] | missing] = np.nan
         z[0] = positions[0]
         return z, ~(missing[0] | missing)
@@ -420,9 +425,14 @@ class GatewayMonitor:
     # --- processing ------------------------------------------------------------------------
 
     def _complete(self, p: _Pending) -> bool:
-        if p.command is None and COMMAND not in p.invalid:
+        """Every frame of the cycle is in, valid or not. (Only members and the command are
+        entered, and an agent is never both in ``positions`` and ``invalid``.)"""
+        invalid = len(p.invalid)
+        if COMMAND in p.invalid:
+            invalid -= 1
+        elif p.command is None:
             return False
-        return all(j in p.positions or j in p.invalid for j in self.members)
+        return len(p.positions) + invalid == len(self.members)
 
     def _drain(self) -> list[CycleReport]:
         reports: list[CycleReport] = []
@@ -456,23 +466,36 @@ class GatewayMonitor:
         )
 
     def _process_steady(self, cycle: int, p: _Pending) -> CycleReport:
-        """:meth:`_process` for a :meth:`_steady` cycle, with the same result and less work."""
+        """:meth:`_process` for a :meth:`_steady` cycle, with the same result and less work:
+        when nothing exceeds and no alarm is raised (the common cycle of a healthy run), the
+        latch, the recovery and the confirmation take their quiet paths."""
         assert p.command is not None
-        positions = np.array([p.positions[j] for j in self.members])
-        z = positions @ self._z_map.T
+        members = self.members
+        positions = np.array([p.positions[j] for j in members])
+        z = positions @ self._z_map_t
         x = self.filter.x[0].copy()
-        u = np.array([[p.command[j] for j in self.members]])
+        u = np.array([[p.command[j] for j in members]])
         r = self.filter.step(z[None, :], u)[0]
         self._history[cycle] = _Step(x, positions, u, frozenset(), self._all_available)
         self._history.pop(cycle - LATE_HISTORY, None)
         bands = zip(r.tolist(), self._upper, self._lower, strict=True)
-        exceed = np.array([v > up or v < lo for v, up, lo in bands])
-        alarm = self.latch.step(exceed)
-        self.recovery.observe(x, self.filter.x[0], u[0], ~exceed & ~alarm, self._all_available)
+        exceeded = [v > up or v < lo for v, up, lo in bands]
+        if any(exceeded) or self.latch.raised:
+            exceed = np.array(exceeded)
+            alarm = self.latch.step(exceed)
+            self.recovery.observe(x, self.filter.x[0], u[0], ~exceed & ~alarm, self._all_available)
+            confirmed = self.confirmation.step(alarm, self._all_available)
+        else:
+            alarm = self.latch.step_passed()
+            self.recovery.observe_all(x, self.filter.x[0], u[0])
+            confirmed = self.confirmation.step_passed()
         self.recovery.evaluated()
-        confirmed = self.confirmation.step(alarm, self._all_available)
-        states = [AgentState.FAULT if a else AgentState.OK for a in confirmed.tolist()]
-        return self._report(cycle, p.timestamp, positions, z, r, states, [], alarm, u)
+        if self.confirmation.any_confirmed:
+            states = tuple(AgentState.FAULT if a else AgentState.OK for a in confirmed.tolist())
+        else:
+            states = self._all_ok
+        failed = _bits(alarm) if self.latch.raised else 0
+        return self._report(cycle, p.timestamp, positions, z, r, states, [], failed, u)
 
     def _process(self, cycle: int, p: _Pending) -> CycleReport:
         if self._steady(p):
@@ -567,7 +590,8 @@ class GatewayMonitor:
         states = [
             AgentState.FAULT if (judged[q] and confirmed[q]) else s for q, s in enumerate(states)
         ]
-        return self._report(cycle, p.timestamp, positions, z, r, states, events, alarm, u)
+        failed = _bits(alarm) if alarm.any() else 0
+        return self._report(cycle, p.timestamp, positions, z, r, tuple(states), events, failed, u)
 
     def _report(
         self,
@@ -576,18 +600,17 @@ class GatewayMonitor:
         positions: FloatArray,
         z: FloatArray,
         r: FloatArray,
-        states: list[AgentState],
+        new_states: tuple[AgentState, ...],
         events: list[str],
-        failed: NDArray[np.bool_],
+        failed: int,
         u: FloatArray | None,
     ) -> CycleReport:
         """The cycle's verdicts become the monitor's; a change to or from FAULT is an event.
-        ``failed``: the per-cycle decision (``test_failed``); ``u``: the ``(1, m)`` commands
-        (None: no valid SYNC)."""
+        ``failed``: the per-cycle decision (``test_failed``, bit per member); ``u``: the
+        ``(1, m)`` commands (None: no valid SYNC)."""
         if self._notes:
             events = [*self._notes, *events]
             self._notes.clear()
-        new_states = tuple(states)
         changed = new_states != self._states
         if changed:
             for q, (old, new) in enumerate(zip(self._states, new_states, strict=True)):
@@ -607,7 +630,7 @@ class GatewayMonitor:
             states=new_states,
             changed=changed,
             events=tuple(events),
-            test_failed=_bits(failed) if failed.any() else 0,
+            test_failed=failed,
             commands=None if u is None else u[0],
         )
 

@@ -52,6 +52,7 @@ on simulated gaps.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -261,10 +262,29 @@ class Recovery:
             self._coefficients.append(slice(start, start + r))
             start += r
         self._basis_t = np.ascontiguousarray(basis_t)
-        self.x_max = np.zeros(n)
-        self.nu_max = np.zeros(n)  # largest |correction| per state
-        self.nu_basis_max = np.zeros(start)  # largest |coefficient| of a correction
-        self.dx_max = np.zeros(n)
+        # What a stepped cycle teaches, as one product of [x, x_next, u] (see :meth:`_learned`):
+        # |x_next|, the correction |nu| per state and per basis direction, |x_next - x|.
+        a_coast_t, b_u_t = self._a_coast_t, self._b_u_t
+        eye, zeros = np.eye(n), np.zeros
+        n_u = b_u_t.shape[0]
+        self._learn_map = np.ascontiguousarray(
+            np.block(
+                [
+                    [zeros((n, n)), -a_coast_t, -a_coast_t @ basis_t, -eye],
+                    [eye, eye, basis_t, eye],
+                    [zeros((n_u, n)), -b_u_t, -b_u_t @ basis_t, zeros((n_u, n))],
+                ]
+            )
+        )
+        self._parts = (
+            slice(0, n),
+            slice(n, 2 * n),
+            slice(2 * n, 2 * n + start),
+            slice(2 * n + start, 3 * n + start),
+        )
+        self._cycle_in = np.zeros(2 * n + n_u)  # [x, x_next, u] of the cycle being learned
+        # x_max, nu_max, nu_basis_max, dx_max side by side: a steady cycle updates them at once.
+        self._maxima = np.zeros(3 * n + start)
         self.nu_join = np.zeros(n)  # the same while joining: for a gap during the join only
         self.nu_basis_join = np.zeros(start)
         self._block_of_state = np.zeros(n, dtype=np.int64)
@@ -274,13 +294,16 @@ class Recovery:
             self._block_of_coefficient[self._coefficients[q]] = q
         self.dx_join = np.zeros(n)
         m = len(self.blocks)
+        self._steady_cycles = 0  # evaluated() calls not yet added to age and join_age
+        self._steady_limit = 0  # ... at most this many before some error outlives its horizon
+        self._all_ready = False  # evaluating() said True and nothing since has made it False
         self.error = [np.zeros(b.states.stop - b.states.start) for b in self.blocks]
         # The correction the last coasted cycle missed (none: zeros).
         self.missed = [self._none(q) for q in range(m)]
         self.joining = np.ones(m, dtype=bool)  # no state known yet: the join bound applies
         self.at_rest = np.zeros(m, dtype=bool)  # joined at the loop's start: no join error
-        self.join_age = np.zeros(m, dtype=np.int64)  # available cycles since the start
-        self.age = np.zeros(m, dtype=np.int64)  # available cycles since the last gap
+        self._join_age = np.zeros(m, dtype=np.int64)  # available cycles since the start
+        self._age = np.zeros(m, dtype=np.int64)  # available cycles since the last gap
         self._horizons = np.array([b.decay.shape[0] for b in self.blocks], dtype=np.int64)
         self.wait = np.zeros(m, dtype=np.int64)  # after that gap: cycles NOT_READY (the bound)
         self.gap = np.zeros(m, dtype=np.int64)  # consecutive unavailable cycles
@@ -292,6 +315,59 @@ class Recovery:
         self._guessed = False  # some block's coasted_only is False
         # At the start of the last gap: (error, missed, age, join_age, wait), for :meth:`repair`.
         self._before_gap: list[tuple[FloatArray, Missed, int, int, int] | None] = [None] * m
+
+    @property
+    def x_max(self) -> FloatArray:
+        """The largest ``|x|`` seen, per state."""
+        return self._maxima[self._parts[0]]
+
+    @property
+    def nu_max(self) -> FloatArray:
+        """The largest ``|correction|`` per state, on cycles evaluated within the thresholds."""
+        return self._maxima[self._parts[1]]
+
+    @property
+    def nu_basis_max(self) -> FloatArray:
+        """The largest ``|coefficient|`` of a correction in the blocks' bases, likewise."""
+        return self._maxima[self._parts[2]]
+
+    @property
+    def dx_max(self) -> FloatArray:
+        """The largest per-cycle state change ``|x_next - x|``, likewise."""
+        return self._maxima[self._parts[3]]
+
+    @property
+    def age(self) -> NDArray[np.int64]:
+        """Per component: available cycles since the last gap."""
+        self._catch_up()
+        return self._age
+
+    @property
+    def join_age(self) -> NDArray[np.int64]:
+        """Per component: available cycles since the start."""
+        self._catch_up()
+        return self._join_age
+
+    def _catch_up(self) -> None:
+        """Add the steady cycles counted by :meth:`evaluated` to the ages."""
+        if self._steady_cycles:
+            self._age += self._steady_cycles
+            self._join_age += self._steady_cycles
+            self._steady_cycles = 0
+
+    def _learned(self, x: FloatArray, x_next: FloatArray, u: FloatArray) -> FloatArray:
+        """``|[x, x_next, u] @ _learn_map|``: what :meth:`observe` takes the maxima of."""
+        w = self._cycle_in
+        n = x.shape[0]
+        w[:n] = x
+        w[n : 2 * n] = x_next
+        w[2 * n :] = u
+        return np.asarray(np.abs(w @ self._learn_map))
+
+    def observe_all(self, x: FloatArray, x_next: FloatArray, u: FloatArray) -> None:
+        """:meth:`observe` for the common cycle: every block evaluated within its thresholds,
+        none joining. Every block learns."""
+        np.maximum(self._maxima, self._learned(x, x_next, u), out=self._maxima)
 
     def _none(self, q: int) -> Missed:
         b = self.blocks[q]
@@ -309,19 +385,16 @@ class Recovery:
         thresholds, ``available[q]`` its data present. The corrections of a block that is still
         joining are kept apart (a gap during the join needs them; they include the join's own
         transient, and a fault that came meanwhile, so they would overstate later gaps)."""
-        np.maximum(self.x_max, np.abs(x_next), out=self.x_max)
         joining = available & self.joining
+        if not joining.any() and healthy.all():
+            self.observe_all(x, x_next, u)
+            return
+        learned = self._learned(x, x_next, u)
+        x_part, nu_part, basis_part, dx_part = self._parts
+        np.maximum(self.x_max, learned[x_part], out=self.x_max)
         if not (healthy.any() or joining.any()):
             return
-        correction = x_next - (x @ self._a_coast_t + u @ self._b_u_t)
-        nu = np.abs(correction)
-        nu_basis = np.abs(correction @ self._basis_t)
-        dx = np.abs(x_next - x)
-        if healthy.all() and not joining.any():  # the common cycle: every block learns
-            np.maximum(self.nu_max, nu, out=self.nu_max)
-            np.maximum(self.nu_basis_max, nu_basis, out=self.nu_basis_max)
-            np.maximum(self.dx_max, dx, out=self.dx_max)
-            return
+        nu, nu_basis, dx = learned[nu_part], learned[basis_part], learned[dx_part]
         for learn, nu_max, nu_basis_max, dx_max in (
             (healthy & ~joining, self.nu_max, self.nu_basis_max, self.dx_max),
             (joining, self.nu_join, self.nu_basis_join, self.dx_join),
@@ -343,6 +416,7 @@ class Recovery:
         ``stepped``: the filter was stepped (coasting); ``ecu_stepped``: when it was not, did the
         plant step (its ECU answered the SYNC the gateway lost)?"""
         b = self.blocks[q]
+        self._changed()
         if self.gap[q] == 0:
             self._before_gap[q] = (
                 self.error[q].copy(),
@@ -379,6 +453,8 @@ class Recovery:
     def resume(self, q: int) -> tuple[int, int]:
         """Component ``q`` is back: (gap length, cycles the gap's bound keeps it NOT_READY;
         while it joins, the join bound may keep it longer)."""
+        self._changed()
+        self._all_ready = False
         gap = int(self.gap[q])
         self.gap[q] = 0
         self.age[q] = 0
@@ -394,6 +470,8 @@ class Recovery:
         if before is None:
             return
         error, missed, age, join_age, wait = before
+        self._changed()
+        self._all_ready = False
         self.error[q] = error
         self.missed[q] = missed
         self.age[q] = age + cycles
@@ -409,8 +487,11 @@ class Recovery:
         return JOIN_FACTOR * self.x_max[self.blocks[q].states]
 
     def evaluating(self) -> bool:
-        """Would :meth:`ready` say True for every component now (none joining, none waiting)?"""
-        return not self.joining.any() and bool((self.age >= self.wait).all())
+        """Would :meth:`ready` say True for every component now (none joining, none waiting)?
+        Once it does, only :meth:`resume` and :meth:`repair` can make it say False again."""
+        if not self._all_ready:
+            self._all_ready = not self.joining.any() and bool((self.age >= self.wait).all())
+        return self._all_ready
 
     def _forget(self, q: int) -> None:
         """The error decayed below 1e-12 of its peak: gone."""
@@ -420,17 +501,34 @@ class Recovery:
             if self.missed[q][1].any():
                 self.missed[q] = self._none(q)
 
+    def _cycles_to_forget(self) -> int:
+        """Steady cycles until the first error left outlives its horizon (none left: never)."""
+        return min(
+            (
+                int(self._horizons[q] - self._age[q])
+                for q in range(len(self.blocks))
+                if self.error[q].any() or self.missed[q][1].any()
+            ),
+            default=sys.maxsize,
+        )
+
+    def _changed(self) -> None:
+        """An age, a wait or an error changed outside :meth:`evaluated`: recount."""
+        self._steady_limit = 0
+
     def evaluated(self) -> None:
         """:meth:`ready` for every component, when :meth:`evaluating` said so (every cycle of a
-        steady run: one comparison unless some error has outlived its horizon)."""
-        if (self.age >= self._horizons).any():
+        steady run). The ages are counted on lazily (:attr:`age`), and an error is looked at
+        only when it reaches its horizon."""
+        if self._steady_cycles >= self._steady_limit:
+            self._catch_up()
             for q in range(len(self.blocks)):
                 self._forget(q)
+            self._steady_limit = self._cycles_to_forget()
         if self._guessed:  # every block is evaluated on this cycle
             self.coasted_only[:] = True
             self._guessed = False
-        self.age += 1
-        self.join_age += 1
+        self._steady_cycles += 1
 
     def widening(self, q: int) -> float:
         """On a cycle :meth:`ready` just refused for ``q``: how far the bound of its transient
@@ -459,6 +557,7 @@ class Recovery:
         """One more available cycle of ``q``: may it be evaluated in this one?"""
         age, join_age = int(self.age[q]), int(self.join_age[q])
         b = self.blocks[q]
+        self._changed()
         if not self.joining[q]:
             self._forget(q)
             self.age[q] += 1

@@ -41,6 +41,8 @@ if TYPE_CHECKING:
 
 APPLICATION_ID = "hil-fdi"
 
+Rows = list[FloatArray] | FloatArray  # an entity's rows in a batch: one per cycle, equal lengths
+
 
 PUSH_SECONDS = 1.0  # bus time between two pushes of a gateway's recording to its file
 VIEWER_PUSH_SECONDS = 0.1  # the same with a viewer connected: it is updated 10 times a second
@@ -551,10 +553,9 @@ class GatewayRecorder:
         self._push_every = PUSH_SECONDS if connect is None else VIEWER_PUSH_SECONDS
         self.upper = np.asarray(upper, dtype=np.float64)
         self.lower = np.asarray(lower, dtype=np.float64)
-        self._rows: dict[str, list[FloatArray]] = {}
         self._cycles: list[int] = []
         self._times: list[float] = []
-        self._failed: list[int] = []  # CycleReport.test_failed per buffered cycle
+        self._new_rows()
         self._bit_index = np.arange(len(self.members), dtype=np.int64)
         # Thresholds, health counters and bad frames change slowly: every SLOW_EVERY cycles.
         self._slow: dict[str, list[FloatArray]] = {}
@@ -577,16 +578,24 @@ class GatewayRecorder:
             series_style(self.rec, f"{timing}/fault_to_status/agent_{j}", ["cycles", "ms"])
         series_style(self.rec, f"{timing}/sync_period", ["p50", "p99", "max", "deviation"])
 
+    def _new_rows(self) -> None:
+        """Empty buffers of the per-cycle entities (a list each: an append per cycle)."""
+        self._residual: list[FloatArray] = []
+        self._z: list[FloatArray] = []
+        self._positions: list[FloatArray] = []
+        self._commands: list[FloatArray] = []
+        self._states: list[tuple[int, ...]] = []  # CycleReport.states per cycle
+        self._failed: list[int] = []  # CycleReport.test_failed per cycle
+
     def add(self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters) -> None:
         self._cycles.append(report.cycle)
         self._times.append(report.timestamp)
-        row = self._rows
-        row.setdefault("residual", []).append(report.residual)
-        row.setdefault("z", []).append(report.z)
-        row.setdefault("positions", []).append(report.positions)
+        self._residual.append(report.residual)
+        self._z.append(report.z)
+        self._positions.append(report.positions)
         commands = report.commands
-        row.setdefault("commands", []).append(self._no_commands if commands is None else commands)
-        row.setdefault("state", []).append(np.array([float(s) for s in report.states]))
+        self._commands.append(self._no_commands if commands is None else commands)
+        self._states.append(report.states)
         self._failed.append(report.test_failed)
         if report.cycle % SLOW_EVERY == 0:
             self._slow_cycles.append(report.cycle)
@@ -641,11 +650,18 @@ class GatewayRecorder:
             )
 
     def flush(self) -> None:
-        if self._failed:  # the per-cycle decision's bits, unpacked once per batch
-            bits = np.array(self._failed, dtype=np.int64)[:, None] >> self._bit_index & 1
-            self._rows["test_failed"] = list(bits.astype(np.float64))
-            self._failed = []
         if self._cycles:
+            # The verdict codes and the per-cycle decision's bits, made arrays once per batch.
+            states = np.array(self._states, dtype=np.int64)
+            bits = np.array(self._failed, dtype=np.int64)[:, None] >> self._bit_index & 1
+            rows: dict[str, Rows] = {
+                "residual": self._residual,
+                "z": self._z,
+                "positions": self._positions,
+                "commands": self._commands,
+                "state": states.astype(np.float64),
+                "test_failed": bits.astype(np.float64),
+            }
             cycles = np.array(self._cycles, dtype=np.int64)
             times = np.array(self._times, dtype=np.float64)
             times = np.where(np.isfinite(times), times, 0.0)
@@ -656,32 +672,30 @@ class GatewayRecorder:
                     rr.TimeColumn("bus_time", timestamp=times[rows]),
                 ]
 
-            states = np.array(self._rows["state"], dtype=np.int64)
             self._verdicts = send_verdicts(
                 self.rec, self.agent, self.members, states, self._verdicts, indexes
             )
-        self._send(self._cycles, self._times, self._rows)
-        self._send(self._slow_cycles, self._slow_times, self._slow)
-        self._rows, self._cycles, self._times = {}, [], []
-        self._slow, self._slow_cycles, self._slow_times = {}, [], []
+            self._send(cycles, times, rows)
+            self._new_rows()
+            self._cycles, self._times = [], []
+        if self._slow_cycles:
+            cycles = np.array(self._slow_cycles, dtype=np.int64)
+            times = np.array(self._slow_times, dtype=np.float64)
+            self._send(cycles, np.where(np.isfinite(times), times, 0.0), dict(self._slow))
+            self._slow, self._slow_cycles, self._slow_times = {}, [], []
 
-    def _send(
-        self, cycles_: list[int], times_: list[float], rows_: dict[str, list[FloatArray]]
-    ) -> None:
-        if not cycles_:
-            return
-        cycles = np.array(cycles_, dtype=np.int64)
-        times = np.array(times_, dtype=np.float64)
-        times = np.where(np.isfinite(times), times, 0.0)
+    def _send(self, cycles: NDArray[np.int64], times: FloatArray, rows_: dict[str, Rows]) -> None:
+        """One column chunk per entity: its rows (equal lengths) at ``cycles`` and ``times``."""
         for entity, rows in rows_.items():
+            values = np.asarray(rows, dtype=np.float64)  # (cycles, components)
             rr.send_columns(
                 f"/agent_{self.agent}/{entity}",
                 indexes=[
                     rr.TimeColumn("cycle", sequence=cycles),
                     rr.TimeColumn("bus_time", timestamp=times),
                 ],
-                columns=rr.Scalars.columns(scalars=np.concatenate(rows)).partition(
-                    [len(r) for r in rows]
+                columns=rr.Scalars.columns(scalars=values.ravel()).partition(
+                    np.full(values.shape[0], values.shape[1])
                 ),
                 recording=self.rec,
             )
