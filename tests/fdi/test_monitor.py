@@ -43,6 +43,7 @@ GATEWAY = 1  # monitors agents (1, 2, 3), its own first
 AGENTS = (1, 2, 3)
 DEADLINE = 2
 CYCLES = 40  # cycles a case runs
+SIM_RTOL, SIM_ATOL = 1e-13, 1e-11  # live filter against the compiled simulation (tests/sim)
 SPOILT = 10  # the cycle of a case's missing or spoilt frame
 LETTER = {
     AgentState.OK: "O",
@@ -269,8 +270,14 @@ def test_warm_up_is_not_ready_then_ok(
     assert run.verdicts == verdicts((warmup, "NNN"), (CYCLES - warmup, "OOO"))
     # One report per cycle, returned by the cycle's last position frame.
     assert [f for f, reports in run.returned if reports] == [Position(3, k) for k in range(CYCLES)]
-    # The frames of each cycle were put together: the residuals are the offline simulation's.
-    np.testing.assert_array_equal([r.residual for r in run.reports], trajectory.residual[:CYCLES])
+    # The frames of each cycle were put together: the residuals are the offline simulation's
+    # (its compiled loop sums as the live filter does but for BLAS's order: SIM_RTOL, SIM_ATOL).
+    np.testing.assert_allclose(
+        [r.residual for r in run.reports],
+        trajectory.residual[:CYCLES],
+        rtol=SIM_RTOL,
+        atol=SIM_ATOL,
+    )
     assert run.monitor.health[COMMAND].received == CYCLES
 
 
@@ -495,7 +502,13 @@ def test_cycle_counter_wraps_and_cycles_stay_aligned(
         assert [r.counter for r in run.reports] == [(first + k) % 4096 for k in range(CYCLES)]
         assert run.monitor.last_counter == (first + CYCLES - 1) % 4096, first
         residuals = [r.residual for r in run.reports]
-        np.testing.assert_array_equal(residuals, trajectory.residual[:CYCLES], err_msg=str(first))
+        np.testing.assert_allclose(
+            residuals,
+            trajectory.residual[:CYCLES],
+            rtol=SIM_RTOL,
+            atol=SIM_ATOL,
+            err_msg=str(first),
+        )
 
 
 def _alive(cycle: int, steps: int = 0) -> int:
