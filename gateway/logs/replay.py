@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import can
 
 from gateway.bus.codec import FrameCodec
-from gateway.runtime.node import FrameLog, GatewayNode, StatusObserver, WatchdogTiming
+from gateway.runtime.node import FrameLog, GatewayNode, StatusObserver, WatchdogTiming, decoded
 
 MAX_IDLE_TICKS = 2400
 """Watchdog runs simulated across one silence of the log, at most (60 s at the 25 ms poll of a
@@ -133,6 +133,7 @@ def replay(
     timing = WatchdogTiming.for_period(period)
     observer = StatusObserver(codec)
     nodes = list(gateways.values())
+    shared = all(node.codec is codec for node in nodes)
     started = time.perf_counter()
     fed = sent = 0
 
@@ -169,8 +170,13 @@ def replay(
                 watchdog(tick)
         last = t
         watchdog(t)
-        for node in nodes:
-            emit(node.on_message(msg))
+        if shared:  # one decode for every gateway (as GatewayGroup does live)
+            frame, error = decoded(codec, msg)
+            for node in nodes:
+                emit(node.on_decoded(msg, frame, error))
+        else:
+            for node in nodes:
+                emit(node.on_message(msg))
         fed += 1
     cycles = max((node.reports for node in nodes), default=0)
     return ReplayOutcome(observer, fed, sent, cycles, time.perf_counter() - started)
