@@ -4,7 +4,8 @@ The frames one gateway receives are made beforehand by the simulated FCC and ECU
 gateway is timed: decoding, alignment with the filter and decision, encoding of its own frames
 and the Rerun recording. The figures are wall-clock times of this process; nothing here asserts
 a limit on them. :func:`design_cost` times the deployed design of a whole system (its LMIs and
-its verification) and the process's peak memory meanwhile.
+its verification) and the process's peak memory meanwhile. :func:`simulation_cost` times the
+offline simulation in CPU seconds, one run and a batch of runs as calibration makes them.
 """
 
 from __future__ import annotations
@@ -15,8 +16,11 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import can
+import cantools
+import numpy as np
 
 from gateway.bus.codec import FrameCodec
 from gateway.bus.frames import CommandFrame, PositionFrame
@@ -24,10 +28,17 @@ from gateway.bus.protocol import AgentState
 from gateway.fdi.monitor import GatewayMonitor
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
-from gateway.runtime.node import GatewayNode
-from gateway.sim.scenario import Signals
+from gateway.runtime.floors import CycleFloor, DecodeFloor, Timing, decode_floor, reference_cycle
+from gateway.runtime.node import GatewayNode, GatewayRecorderLike
+from gateway.sim.scenario import Scenario, Signals, generate
+from gateway.sim.simulate import simulate
 from gateway.synthesis.design import FilterDesign
 from sim_ecus.nodes import FccNode, ecu_for
+
+if TYPE_CHECKING:
+    from gateway.bus.health import FrameCounters
+    from gateway.fdi.monitor import CycleReport
+    from gateway.fdi.telemetry import TimingSummary
 
 STAGES = ("decode", "align+filter+decide", "encode", "record")
 
@@ -71,6 +82,23 @@ class GatewayCost:
         return self.frames_per_cycle / (self.total * 1e-6)
 
 
+def gateway_frames(
+    system: SystemConfig, codec: FrameCodec, signals: Signals, cycles: int
+) -> list[list[can.Message]]:
+    """The frames of the first ``cycles`` cycles of ``signals`` (cut to its length), made by the
+    simulated FCC and ECUs beforehand, so that only a gateway is timed: per cycle the SYNC,
+    then each ECU's answer."""
+    fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
+    ecus = [
+        ecu_for(codec, system.models[j], system.frame_period, signals) for j in system.agent_ids
+    ]
+    frames: list[list[can.Message]] = []
+    for k in range(min(cycles, signals.cycles)):
+        cmd = fcc.command(k)
+        frames.append([cmd, *[m for e in ecus for m in e.on_message(cmd)]])
+    return frames
+
+
 def gateway_cost(
     system: SystemConfig,
     codec: FrameCodec,
@@ -85,16 +113,8 @@ def gateway_cost(
     """
     from gateway.store.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
 
-    cycles = min(cycles, signals.cycles)
-    fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
-    ecus = [
-        ecu_for(codec, system.models[j], system.frame_period, signals) for j in system.agent_ids
-    ]
-    # Pre-generate the frames one gateway receives, so only the gateway is timed.
-    frames: list[list[can.Message]] = []
-    for k in range(cycles):
-        cmd = fcc.command(k)
-        frames.append([cmd, *[m for e in ecus for m in e.on_message(cmd)]])
+    frames = gateway_frames(system, codec, signals, cycles)
+    cycles = len(frames)
     i = system.agent_ids[0]
     th = thresholds.gateways[i]
     with tempfile.TemporaryDirectory() as tmp:
@@ -232,6 +252,81 @@ def design_cost(system: SystemConfig) -> DesignCost:
     )
 
 
+@dataclass(frozen=True, slots=True)
+class SimulationCost:
+    """CPU seconds of :func:`gateway.sim.simulate.simulate`, best of ``repeats``.
+
+    ``single_seconds`` for one run of ``duration`` simulated seconds, ``batch_seconds`` for
+    ``batch`` runs of it simulated together; ``first_call_seconds`` is the first, short call
+    of the process (the compiled kernel's load from its cache, or its compilation).
+    """
+
+    duration: float
+    batch: int
+    repeats: int
+    first_call_seconds: float
+    single_seconds: float
+    batch_seconds: float
+
+    @property
+    def single(self) -> float:
+        """Simulated seconds per CPU second of one run (multiples of real time)."""
+        return self.duration / self.single_seconds
+
+    @property
+    def batched(self) -> float:
+        """Simulated seconds per CPU second of the batch (all its runs)."""
+        return self.batch * self.duration / self.batch_seconds
+
+
+def simulation_cost(
+    system: SystemConfig,
+    designs: Mapping[int, FilterDesign],
+    scenario: Scenario,
+    *,
+    batch: int = 20,
+    repeats: int = 3,
+    seed_base: int = 1000,
+) -> SimulationCost:
+    """Time one run and ``batch`` runs of ``scenario`` with every plant and filter of ``system``.
+
+    CPU time of this process (``time.process_time``): other load on the machine slows it less
+    than the wall clock, but shared caches and cores still show.
+    """
+    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
+
+    def signals(runs: int, duration: float) -> Signals:
+        short = Scenario(
+            name=scenario.name,
+            duration=duration,
+            faults=tuple(f for f in scenario.faults if f.onset < duration),
+            commands=scenario.commands,
+            admissible=scenario.admissible,
+        )
+        seeds = range(seed_base, seed_base + runs)
+        return generate(short, system.agent_ids, system.frame_period, bounds, seeds)
+
+    def best(s: Signals) -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.process_time()
+            simulate(system, designs, s)
+            times.append(time.process_time() - t0)
+        return min(times)
+
+    t0 = time.process_time()
+    simulate(system, designs, signals(1, 10 * system.frame_period))
+    first = time.process_time() - t0
+    return SimulationCost(
+        duration=scenario.duration,
+        batch=batch,
+        repeats=repeats,
+        first_call_seconds=first,
+        single_seconds=best(signals(1, scenario.duration)),
+        batch_seconds=best(signals(batch, scenario.duration)),
+    )
+
+
 def _reset_peak_rss() -> bool:
     """Reset this process's peak resident set (Linux ``clear_refs`` 5); ``False`` if not."""
     try:
@@ -249,3 +344,92 @@ def _peak_rss_mib() -> float:
     except OSError:
         pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+
+
+class _ResidualTap:
+    """A recorder that keeps each cycle's residual (what the reference cycle is checked
+    against), by cycle."""
+
+    path: Path | None = None
+
+    def __init__(self, cycles: int, members: int) -> None:
+        self.residuals = np.full((cycles, members), np.nan)
+
+    def add(self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters) -> None:
+        if 0 <= report.cycle < self.residuals.shape[0]:
+            self.residuals[report.cycle] = report.residual
+
+    def add_timing(self, cycle: int, timestamp: float, timing: TimingSummary) -> None:
+        pass
+
+    def close(self) -> str | None:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class CycleAgainstFloor:
+    """One gateway's whole cycle (:meth:`GatewayNode.on_message` on every frame, recording to a
+    file) against the hand-written reference cycle, and its codec against cantools."""
+
+    agent_id: int
+    frames_in: float  # per cycle
+    product: Timing  # per cycle
+    floor: CycleFloor  # per cycle
+    decode: DecodeFloor  # per frame
+
+    @property
+    def ratio(self) -> float:
+        """Product over floor, best against best."""
+        return self.product.best / self.floor.timing.best
+
+
+def cycle_against_floor(
+    system: SystemConfig,
+    codec: FrameCodec,
+    designs: Mapping[int, FilterDesign],
+    thresholds: Thresholds,
+    signals: Signals,
+    cycles: int,
+    repeats: int = 3,
+) -> CycleAgainstFloor:
+    """Time the first agent's gateway, as it runs, on the first ``cycles`` cycles of
+    ``signals``, and the floors (:mod:`gateway.runtime.floors`) on the same frames."""
+    from gateway.store.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
+
+    frames = gateway_frames(system, codec, signals, cycles)
+    i = system.agent_ids[0]
+    design, th = designs[i], thresholds.gateways[i]
+    flat = [m for batch in frames for m in batch]
+
+    def node(recorder: GatewayRecorderLike) -> GatewayNode:
+        monitor = GatewayMonitor(design, th, thresholds.persistence, counters=codec.counters)
+        return GatewayNode(codec, monitor, recorder=recorder)
+
+    tap = _ResidualTap(len(frames), len(design.members))
+    checked = node(tap)
+    for msg in flat:
+        checked.on_message(msg)
+    seconds = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            recorder = GatewayRecorder(
+                i, design.members, th.upper, th.lower, "bench", path=Path(tmp) / f"{r}.rrd"
+            )
+            timed = node(recorder)
+            t0 = time.process_time()
+            for msg in flat:
+                timed.on_message(msg)
+            recorder.close(compact=False)  # the one-off rewrite is not a per-cycle cost
+            seconds.append(time.process_time() - t0)
+    db = cantools.database.load_file(str(codec.path), database_format="dbc", strict=True)
+    assert isinstance(db, cantools.database.can.Database)  # the codec loaded it so already
+    floor = reference_cycle(
+        db, codec, design, th, thresholds.persistence, frames, tap.residuals, repeats
+    )
+    return CycleAgainstFloor(
+        i,
+        len(flat) / len(frames),
+        Timing(len(frames), tuple(seconds)),
+        floor,
+        decode_floor(db, codec, flat, repeats),
+    )

@@ -230,7 +230,7 @@ def write_file(path: Path, text: str) -> None:
         raise
 
 
-def _read_json(path: Path, fmt: str, what: str) -> dict[str, Any]:
+def read_json(path: Path, fmt: str, what: str) -> dict[str, Any]:
     text = read_text(path, what)
     try:
         data = json.loads(text)
@@ -248,7 +248,7 @@ def load_designs(
     path: Path, system: SystemConfig, *, require_accepted: bool = True
 ) -> dict[int, FilterDesign]:
     """Read a design artifact and check it was made for ``system``."""
-    data = _read_json(path, DESIGN_FORMAT, "design artifact")
+    data = read_json(path, DESIGN_FORMAT, "design artifact")
     if data.get("model_hash") != system.model_hash:
         raise ConfigError(
             f"{path}: design made for model/topology hash {str(data.get('model_hash'))[:12]},"
@@ -320,7 +320,7 @@ def load_thresholds(
     path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
 ) -> Thresholds:
     """Read thresholds and check they were calibrated for these designs."""
-    data = _read_json(path, THRESHOLDS_FORMAT, "thresholds file")
+    data = read_json(path, THRESHOLDS_FORMAT, "thresholds file")
     if data.get("model_hash") != system.model_hash:
         raise ConfigError(
             f"{path}: thresholds calibrated for another model/topology: run 'hil-fdi calibrate'"
@@ -406,7 +406,7 @@ def save_timing(path: Path, timing: TimingSummary | SyncSummary, source: str) ->
 
 def load_fault_episodes(path: Path) -> tuple[FaultEpisode, ...]:
     """The fault episodes of a gateway's timing file (:func:`save_timing`)."""
-    data = _read_json(path, TIMING_FORMAT, "timing file")
+    data = read_json(path, TIMING_FORMAT, "timing file")
     episodes = data.get("faults")
     if not isinstance(episodes, list):
         got = type(episodes).__name__
