@@ -28,7 +28,13 @@ from dataclasses import dataclass
 import can
 
 from gateway.bus.codec import FrameCodec
-from gateway.runtime.node import FrameLog, GatewayNode, StatusObserver, WatchdogTiming, decoded
+from gateway.runtime.node import (
+    FrameLog,
+    GatewayGroup,
+    GatewayNode,
+    StatusObserver,
+    WatchdogTiming,
+)
 
 MAX_IDLE_TICKS = 2400
 """Watchdog runs simulated across one silence of the log, at most (60 s at the 25 ms poll of a
@@ -115,9 +121,11 @@ def replay(
     frames
         The log (:func:`gateway.logs.buslog.read_log`).
     gateways
-        The nodes to run; their clock is set to the log's (:class:`LogClock`).
+        The nodes to run, sharing ``codec``: as a :class:`GatewayGroup` hosts them live, each
+        frame is decoded once and given to every node in turn. Their clock is set to the
+        log's (:class:`LogClock`).
     codec
-        Decodes the replayed status frames for the summary.
+        The gateways' codec; it also decodes the replayed status frames for the summary.
     period
         Frame period of the system: the watchdog's timing (:class:`WatchdogTiming`).
     out
@@ -133,7 +141,9 @@ def replay(
     timing = WatchdogTiming.for_period(period)
     observer = StatusObserver(codec)
     nodes = list(gateways.values())
-    shared = all(node.codec is codec for node in nodes)
+    if any(node.codec is not codec for node in nodes):
+        raise ValueError("replay: expected gateways sharing the codec given, got another codec")
+    group = GatewayGroup(nodes) if nodes else None
     started = time.perf_counter()
     fed = sent = 0
 
@@ -149,8 +159,8 @@ def replay(
 
     def watchdog(now: float) -> None:
         clock.now = now
-        for node in nodes:
-            emit(node.on_idle(now, timing.sync_timeout, timing.status_interval))
+        if group is not None:
+            emit(group.on_idle(now, timing.sync_timeout, timing.status_interval))
 
     last: float | None = None
     for msg in frames:
@@ -170,13 +180,8 @@ def replay(
                 watchdog(tick)
         last = t
         watchdog(t)
-        if shared:  # one decode for every gateway (as GatewayGroup does live)
-            frame, error = decoded(codec, msg)
-            for node in nodes:
-                emit(node.on_decoded(msg, frame, error))
-        else:
-            for node in nodes:
-                emit(node.on_message(msg))
+        if group is not None:
+            emit(group.on_message(msg))
         fed += 1
     cycles = max((node.reports for node in nodes), default=0)
     return ReplayOutcome(observer, fed, sent, cycles, time.perf_counter() - started)
