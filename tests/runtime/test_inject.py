@@ -10,6 +10,7 @@ import contextlib
 import io
 import itertools
 import threading
+import time
 from collections.abc import Iterator
 
 import can
@@ -250,6 +251,60 @@ def test_inject_floods_one_bus_and_prints_what_each_rule_did() -> None:
     assert "flood 0x050, 1000 frames/s for 0.05 s" in out
     (row,) = [line for line in out.splitlines() if line.lstrip().startswith("flood 0x050")]
     assert row.split()[-2] == "50"  # the flooded column
+
+
+def test_inject_routes_between_two_buses_drops_by_rule_and_forwards_back() -> None:
+    """``hil-fdi inject --to-channel --both-ways`` as a process would run it: the frames sent
+    on the first bus reach the second through the rules (agent 2's positions dropped), and a
+    frame sent on the second comes back to the first unchanged."""
+    tag = f"test-inject-route-{threading.get_ident()}"
+    a, b = f"{tag}-a", f"{tag}-b"
+    sent = [m for k in range(5) for m in _cycle(k)]
+    answer = can.Message(arbitration_id=0x121, data=bytes(range(8)), is_extended_id=False)
+    with (
+        can.Bus(interface="virtual", channel=a, receive_own_messages=False) as ecus,
+        can.Bus(interface="virtual", channel=b, receive_own_messages=False) as gateways,
+    ):
+
+        def drive() -> None:
+            # Once the injector's bus objects are on both channels, the rig's frames go out.
+            channels = can.interfaces.virtual.channels
+            while not (len(channels.get(a, [])) == len(channels.get(b, [])) == 2):
+                time.sleep(0.005)
+            for msg in sent:
+                ecus.send(msg)
+            gateways.send(answer)
+
+        driver = threading.Thread(target=drive)
+        driver.start()
+        code, out, err = _cli(
+            [
+                "inject",
+                "--interface",
+                "virtual",
+                "--channel",
+                a,
+                "--to-channel",
+                b,
+                "--both-ways",
+                "--rule",
+                "{kind: drop, frame: ECU_Position_2}",
+                "--duration",
+                "3",
+            ]
+        )
+        driver.join()
+        routed, back = _drain(gateways), _drain(ecus)
+    assert code == 0, err
+    assert f"routing Virtual bus channel {a} -> Virtual bus channel {b} (and back" in err
+    kept = [m for m in sent if m.arbitration_id != POS[2]]
+    assert [(m.arbitration_id, bytes(m.data)) for m in routed] == [
+        (m.arbitration_id, bytes(m.data)) for m in kept
+    ]
+    assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(0x121, bytes(range(8)))]
+    assert "inject: 20 frames received, 15 sent, 1 forwarded back, 5 SYNCs" in out
+    (row,) = [line for line in out.splitlines() if line.lstrip().startswith("drop ")]
+    assert "5" in row.split()  # the five position frames of agent 2
 
 
 # --- on the embedded bus, from a scenario ------------------------------------------------
