@@ -20,11 +20,14 @@ from gateway.cli._output import REPORTER, table
 from gateway.errors import ConfigError
 from gateway.logs.cost import RigCost, rig_cost, shortened
 from gateway.runtime.bench import (
+    BusFanOut,
     CycleAgainstFloor,
     arbiter_cost,
+    bus_fanout,
     cycle_against_floor,
     design_cost,
     gateway_cost,
+    gateway_frames,
     simulation_cost,
 )
 from gateway.runtime.floors import REGRESSION_FACTOR, regressions
@@ -90,6 +93,8 @@ def _do_bench(args: argparse.Namespace) -> int:
         system, codec, designs, thresholds, signals, args.cycles, repeats=args.repeats
     )
     ratios = _print_floors(floor, args.repeats)
+    flat = [m for cycle in gateway_frames(system, codec, signals, args.cycles) for m in cycle]
+    ratios |= _print_fanout(bus_fanout(flat, 2 * len(system.agent_ids), args.repeats), args.repeats)
     if args.rig_seconds > 0:
         demo_scenario, _ = hil_scenario(system, None)
         rig = rig_cost(
@@ -145,6 +150,28 @@ def _print_floors(floor: CycleAgainstFloor, repeats: int) -> dict[str, float]:
         f" out by hand; its residuals equal the product's to {floor.floor.residual_error:.1e}"
     )
     return {"gateway_cycle": floor.ratio, "decode": decode.ratio}
+
+
+def _print_fanout(fanout: BusFanOut, repeats: int) -> dict[str, float]:
+    """The embedded bus against python-can's ``virtual``, as a table; the ratio by name."""
+    rows = [
+        [what, round(timing.best, 2), round(timing.median, 2)]
+        for what, timing in (
+            ("hil-embedded (zero-copy)", fanout.embedded),
+            ("python-can virtual (a copy per receiver)", fanout.virtual),
+        )
+    ]
+    print(
+        f"\nthe bus: each frame above sent once and received by {fanout.receivers} other bus"
+        f" objects, as the embedded rig's ECUs and gateways (CPU time, best and median of"
+        f" {repeats}):"
+    )
+    print(table(["bus", "µs per frame", "median"], rows))
+    print(
+        f"embedded over virtual: {fanout.ratio:.3g} (best over best: python-can's virtual costs"
+        f" {1 / fanout.ratio:.0f}x as much per frame)"
+    )
+    return {"bus_fanout": fanout.ratio}
 
 
 def _print_rig(rig: RigCost, name: str, repeats: int, floor: float) -> dict[str, float]:

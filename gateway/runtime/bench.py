@@ -6,6 +6,7 @@ and the Rerun recording. The figures are wall-clock times of this process; nothi
 a limit on them. :func:`design_cost` times the deployed design of a whole system (its LMIs and
 its verification) and the process's peak memory meanwhile. :func:`simulation_cost` times the
 offline simulation in CPU seconds, one run and a batch of runs as calibration makes them.
+:func:`bus_fanout` times the embedded bus against python-can's ``virtual`` on the same frames.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import resource
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,12 +24,20 @@ import cantools
 import numpy as np
 
 from gateway.bus.codec import FrameCodec
+from gateway.bus.embedded import EmbeddedBus
 from gateway.bus.frames import CommandFrame, PositionFrame
 from gateway.bus.protocol import AgentState
 from gateway.fdi.monitor import GatewayMonitor
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
-from gateway.runtime.floors import CycleFloor, DecodeFloor, Timing, decode_floor, reference_cycle
+from gateway.runtime.floors import (
+    CycleFloor,
+    DecodeFloor,
+    Timing,
+    cpu_time,
+    decode_floor,
+    reference_cycle,
+)
 from gateway.runtime.node import GatewayNode, GatewayRecorderLike
 from gateway.sim.scenario import Scenario, Signals, generate
 from gateway.sim.simulate import simulate
@@ -97,6 +106,52 @@ def gateway_frames(
         cmd = fcc.command(k)
         frames.append([cmd, *[m for e in ecus for m in e.on_message(cmd)]])
     return frames
+
+
+@dataclass(frozen=True, slots=True)
+class BusFanOut:
+    """Each frame sent on one bus object and taken off by ``receivers`` others on its channel,
+    in µs of CPU per frame: the embedded bus and python-can's ``virtual`` on the same frames."""
+
+    receivers: int
+    embedded: Timing  # per frame
+    virtual: Timing  # per frame
+
+    @property
+    def ratio(self) -> float:
+        """Embedded over virtual, best against best."""
+        return self.embedded.best / self.virtual.best
+
+
+def bus_fanout(frames: Sequence[can.Message], receivers: int, repeats: int) -> BusFanOut:
+    """Time ``frames`` sent on one bus object and received by ``receivers`` others, unfiltered
+    (as the embedded rig's gateways hear every frame), on each bus: the embedded one as
+    :func:`gateway.runtime.node.run_embedded` opens it, and python-can's ``virtual``."""
+
+    def timing(open_bus: Callable[[], can.BusABC]) -> Timing:
+        buses = [open_bus() for _ in range(receivers + 1)]
+        sender, others = buses[0], buses[1:]
+
+        def work() -> None:
+            for msg in frames:
+                sender.send(msg)
+                for bus in others:
+                    if bus.recv(0) is None:
+                        raise RuntimeError(f"bench: a frame sent on {sender} did not reach {bus}")
+
+        try:
+            return cpu_time(work, len(frames), repeats)
+        finally:
+            for bus in buses:
+                bus.shutdown()
+
+    embedded = timing(lambda: EmbeddedBus("hil-fdi-bench", None, preserve_timestamps=True))
+    virtual = timing(
+        lambda: can.Bus(
+            "hil-fdi-bench", "virtual", receive_own_messages=False, preserve_timestamps=True
+        )
+    )
+    return BusFanOut(receivers, embedded, virtual)
 
 
 def gateway_cost(

@@ -14,7 +14,7 @@ from gateway.cli import main
 from gateway.fdi.thresholds import Thresholds
 from gateway.logs.cost import rig_cost, shortened
 from gateway.model.system import SystemConfig
-from gateway.runtime.bench import cycle_against_floor, gateway_frames
+from gateway.runtime.bench import bus_fanout, cycle_against_floor, gateway_frames
 from gateway.runtime.floors import reference_cycle, regressions
 from gateway.synthesis.design import FilterDesign
 from gateway.workflows import hil_codec, hil_scenario
@@ -94,7 +94,8 @@ def test_bench_check_fails_on_a_regressed_ratio_and_passes_within_the_factor(
     out = capsys.readouterr().out
     assert "against the floor" in out and "gateway cycle, recording" in out
     written = json.loads(figures.read_text())
-    assert written["cycles"] == 300 and set(written["ratios"]) == {"gateway_cycle", "decode"}
+    assert written["cycles"] == 300
+    assert set(written["ratios"]) == {"gateway_cycle", "decode", "bus_fanout"}
     # A baseline 10x better than anything measured: every ratio regressed.
     tight = tmp_path / "tight.json"
     ratios = {k: v / 10 for k, v in written["ratios"].items()}
@@ -104,6 +105,7 @@ def test_bench_check_fails_on_a_regressed_ratio_and_passes_within_the_factor(
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert "REGRESSED gateway_cycle" in err and "REGRESSED decode" in err
+    assert "REGRESSED bus_fanout" in err
     # A baseline 10x worse: within the factor.
     loose = tmp_path / "loose.json"
     ratios = {k: v * 10 for k, v in written["ratios"].items()}
@@ -114,6 +116,19 @@ def test_bench_check_fails_on_a_regressed_ratio_and_passes_within_the_factor(
     argv[2] = "200"
     assert main([*argv[:-1], str(loose)]) == 2
     assert "made with --cycles 300, this run has 200" in capsys.readouterr().err
+
+
+def test_the_bus_fanout_times_both_buses_on_the_same_frames(system: SystemConfig) -> None:
+    """Every frame reaches every receiver on both buses (a missing one raises), and the bus
+    objects are shut down after (the no_leaks fixture checks both buses' channels)."""
+    codec = hil_codec(system)
+    _, signals = hil_scenario(system, None)
+    frames = [m for cycle in gateway_frames(system, codec, signals, 50) for m in cycle]
+    fanout = bus_fanout(frames, 6, 2)
+    assert fanout.receivers == 6
+    assert fanout.embedded.units == fanout.virtual.units == 200
+    assert len(fanout.embedded.seconds) == len(fanout.virtual.seconds) == 2
+    assert fanout.ratio == fanout.embedded.best / fanout.virtual.best > 0
 
 
 def test_the_rig_is_timed_on_the_first_seconds_of_the_scenario(
