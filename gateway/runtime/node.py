@@ -684,21 +684,33 @@ def run_node(
     ``nap`` > 0: when no frame is queued, sleep that long and then take every frame that came
     meanwhile, instead of waking up for each frame as it arrives. On a small host that saves
     the CPU of thousands of wake-ups a second, at the cost of up to ``nap`` of delay.
+
+    The node works off what is queued before it waits, and the watchdog and the idle timeout
+    judge only when nothing is: a node the scheduler held back for longer than the timeout
+    finds the SYNCs of that time in its receive buffer, and a silent FCC cannot be told from
+    them before they are taken. (Judged on every frame, a gateway 50 ms behind its bus called
+    the FCC lost while its SYNCs waited, and resynchronised when it took them.)
     """
     timing = WatchdogTiming.for_period(period)
+    watched = node if isinstance(node, (GatewayNode, GatewayGroup)) else None
+    drain = watched is not None or nap > 0  # see what is queued before waiting
     while not stop.is_set():
-        msg = bus.recv(timeout=0.0 if nap > 0 else timing.poll)
-        now = time.monotonic()
-        if isinstance(node, (GatewayNode, GatewayGroup)):
-            for out in node.on_idle(now, timing.sync_timeout, timing.status_interval):
-                _send(bus, out, log)
-        if msg is None:
+        msg = bus.recv(timeout=0.0 if drain else timing.poll)
+        if msg is None:  # caught up with the bus
+            now = time.monotonic()
+            if watched is not None:
+                for out in watched.on_idle(now, timing.sync_timeout, timing.status_interval):
+                    _send(bus, out, log)
             last = node.last_activity
             if idle_timeout is not None and last is not None and now - last > idle_timeout:
                 return
             if nap > 0:
                 time.sleep(nap)
-            continue
+                continue
+            if drain:
+                msg = bus.recv(timeout=timing.poll)
+            if msg is None:
+                continue
         if log is not None:
             log(msg)
         for out in node.on_message(msg):
