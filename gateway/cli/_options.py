@@ -124,15 +124,12 @@ def open_bus(args: argparse.Namespace) -> can.BusABC:
     return bus
 
 
-RECEIVE_BUFFER = 4 * 1024 * 1024  # bytes asked for a node's socket (the kernel caps it)
+RECEIVE_BUFFER = 64 * 1024 * 1024  # bytes asked for a node's socket (Linux grants twice that)
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux: past rmem_max, CAP_NET_ADMIN
 
 
-def enlarge_receive_buffer(bus: can.BusABC, size: int = RECEIVE_BUFFER) -> int | None:
-    """Ask for a large kernel receive buffer on a socket-based bus (socketcan, udp_multicast),
-    so that a node the scheduler holds back for a few milliseconds finds its frames queued
-    rather than dropped (the default, ~200 KiB, is ~150 frames: 35 ms of this bus). Returns
-    the size the kernel granted (it caps it at ``net.core.rmem_max``), None where the bus has no
-    socket."""
+def _socket_of(bus: can.BusABC) -> socket.socket | None:
+    """A duplicate of the bus's socket (close it after use), None where the bus has none."""
     try:
         fd = bus.fileno()
     except (NotImplementedError, AttributeError, OSError, ValueError):
@@ -140,17 +137,52 @@ def enlarge_receive_buffer(bus: can.BusABC, size: int = RECEIVE_BUFFER) -> int |
     if not isinstance(fd, int) or fd < 0:
         return None
     try:
-        sock = socket.socket(fileno=os.dup(fd))
+        return socket.socket(fileno=os.dup(fd))
     except OSError:
         return None
+
+
+def enlarge_receive_buffer(bus: can.BusABC, size: int = RECEIVE_BUFFER) -> int | None:
+    """Ask for a large kernel receive buffer on a socket-based bus (socketcan, udp_multicast),
+    so that a node the scheduler holds back finds its frames queued rather than dropped.
+
+    The kernel's default, ~200 KiB, holds ~250 frames (each queued frame costs ~830 bytes of
+    the buffer): 55 ms of this bus at 4,600 frames/s. 64 MiB asked (Linux grants twice that,
+    128 MiB) hold ~161,000 frames, 35 s of it: a gateway that falls that far behind on a busy
+    host still gets every frame, late (its status frames say which cycle they judge). Memory is only taken while frames wait. As root
+    (``CAP_NET_ADMIN``) the size is forced past ``net.core.rmem_max``; otherwise the kernel caps
+    it there. Returns the size granted, None where the bus has no socket."""
+    sock = _socket_of(bus)
+    if sock is None:
+        return None
     try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, size)
+        except OSError:  # no CAP_NET_ADMIN: as much as rmem_max allows
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
         granted: int = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
     except OSError:
         return None
     finally:
         sock.close()
     return granted
+
+
+QUEUED_FRAME_BYTES = 832  # what one queued udp_multicast frame takes of the buffer (measured)
+
+
+def receive_buffer(bus: can.BusABC) -> str:
+    """The bus's kernel receive buffer, as a node's log says it."""
+    sock = _socket_of(bus)
+    if sock is None:
+        return "no kernel receive buffer (the bus has no socket)"
+    try:
+        size: int = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    except OSError as exc:
+        return f"kernel receive buffer unknown ({exc.strerror or exc})"
+    finally:
+        sock.close()
+    return f"kernel receive buffer {size / 2**20:.1f} MiB (~{size // QUEUED_FRAME_BYTES:,} frames)"
 
 
 def open_log_and_bus(args: argparse.Namespace) -> tuple[BusLogWriter | None, can.BusABC]:
@@ -309,7 +341,11 @@ def serve(
     (``--rt-priority``, said on stderr), the collector paused, SIGINT/SIGTERM a clean stop."""
     with Shutdown() as stop:
         print(f"{name}: {set_realtime(args.rt_priority)}", file=sys.stderr, flush=True)
-        print(f"{name}: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+        print(
+            f"{name}: listening on {bus.channel_info}, {receive_buffer(bus)}",
+            file=sys.stderr,
+            flush=True,
+        )
         wall, cpu = time.monotonic(), time.process_time()
         try:
             with no_gc_pauses():

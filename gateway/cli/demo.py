@@ -73,6 +73,12 @@ from gateway.workflows import (
 # and on a 2-core host every wake-up it saves is CPU for the gateways (442 wake-ups/s at 1 ms).
 WATCH_NAP = 0.005
 
+# s the demo waits after the FCC's last SYNC for the nodes to end by themselves (each ends 3 s,
+# its --idle-timeout, after the last SYNC it took): a gateway that fell behind its bus on a busy
+# host first works off its receive queue, which holds up to ~35 s of this bus
+# (gateway.cli._options.enlarge_receive_buffer). Nodes still running then are stopped.
+NODES_END_WITHIN = 40.0
+
 if TYPE_CHECKING:
     from gateway.cli._options import Subparsers
 
@@ -478,7 +484,7 @@ def _demo_processes(
 
         while fcc_proc.poll() is None and not stop.is_set():
             watch()
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + NODES_END_WITHIN
         while (
             not stop.is_set()
             and time.monotonic() < deadline

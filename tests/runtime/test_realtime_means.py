@@ -3,15 +3,17 @@ the socket receive buffer, the scheduling request (no real time needed: these ru
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
+from pathlib import Path
 
 import can
 import pytest
 
 from gateway.bus.codec import FrameCodec
-from gateway.cli._options import enlarge_receive_buffer
+from gateway.cli._options import enlarge_receive_buffer, receive_buffer
 from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import FccSchedule, run_fcc
@@ -103,10 +105,19 @@ def test_a_node_socket_gets_a_large_receive_buffer() -> None:
     granted = enlarge_receive_buffer(bus, 1 << 20)
     assert granted is not None and granted > before
     assert bus.sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) == granted
+    # Past the kernel's cap for users: forced as root (Linux grants twice what is asked),
+    # capped at rmem_max (doubled) otherwise; either way the node's log says what it got.
+    cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    granted = enlarge_receive_buffer(bus, 2 * cap)
+    assert granted == (4 * cap if os.geteuid() == 0 else 2 * cap), (granted, cap)
+    assert receive_buffer(bus) == (
+        f"kernel receive buffer {granted / 2**20:.1f} MiB (~{granted // 832:,} frames)"
+    )
     bus.sock.close()
     bus.shutdown()
     virtual = can.Bus(interface="virtual", channel="no-socket")
     assert enlarge_receive_buffer(virtual) is None  # no socket: nothing to ask
+    assert receive_buffer(virtual) == "no kernel receive buffer (the bus has no socket)"
     virtual.shutdown()
 
 
