@@ -469,18 +469,20 @@ def _demo_processes(
         started = time.perf_counter()
         fcc_proc = procs[-1]
 
-        def watch() -> None:
-            # Every frame queued, then a nap: the receive timestamps are the kernel's, so
-            # taking the frames in batches costs no accuracy and saves the wake-ups.
+        def watch() -> bool:
+            """Take one queued frame; False when none was (after a nap). Every frame queued,
+            then a nap: the receive timestamps are the kernel's, so taking the frames in
+            batches costs no accuracy and saves the wake-ups."""
             msg = bus.recv(timeout=0.0)
             if msg is None:
                 time.sleep(WATCH_NAP)
-                return
+                return False
             observer.on_message(msg)
             watcher.on_message(msg)
             events.on_message(msg)
             if log is not None:
                 log(msg)
+            return True
 
         while fcc_proc.poll() is None and not stop.is_set():
             watch()
@@ -491,6 +493,9 @@ def _demo_processes(
             and any(p.poll() is None for p in procs)
         ):
             watch()
+        # The nodes' last frames may still wait in this process's queue: take them all.
+        while not stop.is_set() and watch():
+            pass
     finally:
         for p in procs:
             if p.poll() is None:

@@ -32,7 +32,7 @@ from gateway.cli._options import (
 from gateway.cli._output import timing_lines
 from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
-from gateway.runtime.node import GatewayGroup, GatewayNode
+from gateway.runtime.node import GatewayGroup, GatewayNode, Shutdown
 from gateway.runtime.rig import make_gateway_node
 from gateway.store.artifacts import (
     load_designs,
@@ -90,14 +90,19 @@ def _do_gateway(args: argparse.Namespace) -> int:
         node.close()
         raise
     # Closed in this order also on SIGINT/SIGTERM, each even if the one before failed: the
-    # recordings (flushed; an absent viewer is given a bounded wait), the bus, the log.
-    with contextlib.ExitStack() as closing:
+    # recordings (flushed; an absent viewer is given a bounded wait), the bus, the log. A stop
+    # signal that comes while they close (the demo stops the nodes still running 40 s after the
+    # last SYNC) is noted, not obeyed: killed then, a gateway left its recording uncompacted
+    # and no timing file (SIGKILL still ends it).
+    with Shutdown() as closing_stop, contextlib.ExitStack() as closing:
         closing.callback(close_log, log, name)
         closing.callback(bus.shutdown)
         closing.callback(node.close)
         serve(
             name, bus, node, args, system.frame_period, log, nap=NAP_PERIODS * system.frame_period
         )
+    if closing_stop.is_set():
+        print(f"{name}: a stop signal came while closing; closed first", file=sys.stderr)
     for gateway in nodes:
         _summary(gateway, args.record)
     return 0
