@@ -26,7 +26,7 @@ from gateway.bus.frames import CommandFrame
 from gateway.bus.protocol import EcuStatus
 from gateway.errors import FrameError
 from gateway.model.agents import AgentModel, FloatArray
-from gateway.model.plant import ActuatorPlant
+from gateway.model.plant import SinglePlant
 from gateway.sim.scenario import Signals
 
 
@@ -84,7 +84,7 @@ class EcuNode:
         # command's cycle tells how far to bring the plant forward before answering.
         self.resume_commands = resume_commands
         self.agent = model.agent_id
-        self.plant = ActuatorPlant(model, dt, runs=1)
+        self.plant = SinglePlant(model, dt)  # one run, in Python floats: see its docstring
         self.disturbance = np.asarray(disturbance, dtype=np.float64)
         self.fault = np.asarray(fault, dtype=np.float64)
         # Lock-in-place (state held) and position-sensor offset per cycle; none by default.
@@ -106,9 +106,13 @@ class EcuNode:
     def _unwrap(self, counter: int) -> int:
         return self.codec.counters.cycle.unwrap(counter, self.cycle)
 
-    def _fault(self, k: int, u: FloatArray) -> FloatArray:
+    def _fault(self, k: int, u: float) -> float:
         """Additive fault of cycle ``k`` for the command ``u``: ``f - b u``."""
-        return np.asarray(self.fault[k : k + 1] - self.loss[k : k + 1] * u)
+        return float(self.fault[k] - self.loss[k] * u)
+
+    def _step(self, k: int, u: float) -> float:
+        """The plant's position ``y[k]``, then one period on with the command ``u``."""
+        return self.plant.step(u, float(self.disturbance[k]), self._fault(k, u), bool(self.jam[k]))
 
     def on_message(self, msg: can.Message) -> list[can.Message]:
         try:
@@ -133,21 +137,11 @@ class EcuNode:
             cycle = self.sync_check.cycle  # the FCC restarted, or this ECU missed many commands
         if self.cycle is None and self.resume_commands is not None:
             for past in range(min(cycle, self.resume_commands.shape[0])):
-                u_past = self.resume_commands[past : past + 1]
-                self.plant.step(
-                    u_past,
-                    self.disturbance[past : past + 1],
-                    self._fault(past, u_past),
-                    self.jam[past : past + 1],
-                )
+                self._step(past, float(self.resume_commands[past]))
         self.cycle = cycle
         k = min(cycle, self.disturbance.shape[0] - 1)
-        u = frame.commands[self.agent]
-        applied = np.array([u])
-        y = self.plant.step(
-            applied, self.disturbance[k : k + 1], self._fault(k, applied), self.jam[k : k + 1]
-        )
-        y = y + self.sensor[k : k + 1]  # sensor bias: the measurement only, not the plant
+        y = self._step(k, frame.commands[self.agent])
+        y += float(self.sensor[k])  # sensor bias: the measurement only, not the plant
         if cycle in self.injected.silent:
             return []
         alive = self.alive
@@ -155,9 +149,7 @@ class EcuNode:
         kind = self.injected.corrupt.get(cycle)
         if kind == "counter":
             alive = self.codec.counters.alive.advance(alive, 5)
-        encoded = self.codec.encode_position(
-            self.agent, frame.cycle, alive, EcuStatus.OK, float(y[0])
-        )
+        encoded = self.codec.encode_position(self.agent, frame.cycle, alive, EcuStatus.OK, y)
         self.saturated += encoded.saturated
         msg = encoded.message
         if kind == "crc":

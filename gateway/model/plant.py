@@ -63,3 +63,43 @@ class ActuatorPlant:
         saturated = np.abs(y) > self.full_scale
         counts = np.round(np.clip(y, -self.full_scale, self.full_scale) / self.resolution)
         return counts * self.resolution, saturated
+
+
+class SinglePlant:
+    """One run of :class:`ActuatorPlant` in Python floats: what an ECU steps once per cycle.
+
+    For a model of a few states numpy's cost per call is the whole cost (an array step is
+    ~21 µs, ~2.5 µs for each of its eight operations; here a step is a few µs), and the ECU
+    simulator runs at ``SCHED_FIFO`` on the gateways' cores. The sums are those of the compiled
+    offline simulation, in its order (``gateway/sim/kernel.py``: ``y = sum_j c_j x_j`` from 0;
+    ``x_i = (A x)_i + b_u,i u + b_d,i d + b_f,i f`` over the nonzero entries of ``A``'s row),
+    so an ECU and the offline simulation step the same plant the same way.
+    """
+
+    def __init__(self, model: AgentModel, dt: float) -> None:
+        d = discretize(model, dt)
+        self.c = tuple(float(v) for v in d.C[0])
+        self.rows = tuple(
+            tuple((j, float(a)) for j, a in enumerate(row) if a != 0.0) for row in d.A
+        )
+        self.b = tuple(
+            (float(bu), float(bd), float(bf))
+            for bu, bd, bf in zip(d.B_u[:, 0], d.B_d[:, 0], d.B_f[:, 0], strict=True)
+        )
+        self.x = [0.0] * model.n_states
+
+    def step(self, u: float, d: float, f: float, jam: bool = False) -> float:
+        """Sample ``y[k]``, then advance one period (a jammed actuator holds its state)."""
+        x = self.x
+        y = 0.0
+        for c, v in zip(self.c, x, strict=True):
+            y += c * v
+        if not jam:
+            nxt = []
+            for row, (bu, bd, bf) in zip(self.rows, self.b, strict=True):
+                s = 0.0
+                for j, a in row:
+                    s += a * x[j]
+                nxt.append(s + u * bu + d * bd + f * bf)
+            self.x = nxt
+        return y

@@ -144,11 +144,10 @@ def test_ecu_loses_effectiveness_on_the_command_it_received(system: SystemConfig
         g = 1.0 - s.loss[k, 0, c]
         reference.step(g * u_bus, s.d[k : k + 1, 0, c], np.zeros(1))
         scenario_u.step(u_bus, s.d[k : k + 1, 0, c], s.f[k : k + 1, 0, c])
-    np.testing.assert_allclose(node.plant.x, reference.x, rtol=1e-12, atol=0)
+    x = np.asarray(node.plant.x)  # the ECU's plant: one run, in Python floats
+    np.testing.assert_allclose(x, reference.x[0], rtol=1e-12, atol=0)
     # The two models differ by b (u - u_bus): small, but not within rounding.
-    assert np.max(np.abs(node.plant.x - scenario_u.x)) > 1e3 * np.max(
-        np.abs(node.plant.x - reference.x)
-    )
+    assert np.max(np.abs(x - scenario_u.x[0])) > 1e3 * np.max(np.abs(x - reference.x[0]))
 
 
 def test_fault_kind_and_frequency_are_checked() -> None:
