@@ -149,9 +149,10 @@ def enlarge_receive_buffer(bus: can.BusABC, size: int = RECEIVE_BUFFER) -> int |
     The kernel's default, ~200 KiB, holds ~250 frames (each queued frame costs ~830 bytes of
     the buffer): 55 ms of this bus at 4,600 frames/s. 64 MiB asked (Linux grants twice that,
     128 MiB) hold ~161,000 frames, 35 s of it: a gateway that falls that far behind on a busy
-    host still gets every frame, late (its status frames say which cycle they judge). Memory is only taken while frames wait. As root
-    (``CAP_NET_ADMIN``) the size is forced past ``net.core.rmem_max``; otherwise the kernel caps
-    it there. Returns the size granted, None where the bus has no socket."""
+    host still gets every frame, late (its status frames say which cycle they judge). Memory
+    is only taken while frames wait. As root (``CAP_NET_ADMIN``) the size is forced past
+    ``net.core.rmem_max``; otherwise the kernel caps it there. Returns the size granted, None
+    where the bus has no socket."""
     sock = _socket_of(bus)
     if sock is None:
         return None
