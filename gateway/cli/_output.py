@@ -229,6 +229,10 @@ class VerdictEvents:
         self._status = frozenset(codec.frame_id("status", g) for g in codec.agents)
         self.frame_ids: frozenset[int] | None = self._status | {self._sync}  # the bus's filter
         self._cycle: int | None = None  # the SYNC's, unwrapped
+        # Each gateway's last status cycle, unwrapped: its frames come in order, but may come
+        # seconds behind the SYNC (a gateway working off its queue), beyond the +-2,048 cycles
+        # the SYNC could unwrap them to.
+        self._status_cycle: dict[int, int] = {}
         self._verdicts = VerdictTracker()
         self._started = clock()
         self._said = self._started
@@ -250,7 +254,8 @@ class VerdictEvents:
                 self._said = now
                 self.say(self.status_line(now))
         elif isinstance(frame, StatusFrame):
-            cycle = counter.unwrap(frame.cycle, self._cycle)
+            cycle = counter.unwrap(frame.cycle, self._status_cycle.get(frame.agent, self._cycle))
+            self._status_cycle[frame.agent] = cycle
             for j, was, state in self._verdicts.update(frame, self.clock()):
                 if was is None and state is AgentState.NOT_READY:
                     continue  # every gateway starts so: not news

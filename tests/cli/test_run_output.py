@@ -56,6 +56,35 @@ def test_each_verdict_change_is_said_as_it_comes_and_a_status_line_every_few_sec
     assert events.changes == 4
 
 
+def test_a_gateway_far_behind_the_sync_has_its_changes_said_at_their_own_cycle() -> None:
+    """A gateway that falls behind (it takes 10 cycles in the time the SYNC makes 16) sends the
+    FAULT of cycle 4,000 when the SYNC is at 6,400: it is said at cycle 4,000, not where the
+    SYNC's counter would put it (8,096)."""
+    codec = FrameCodec()
+    out, clock = io.StringIO(), Clock()
+    events = VerdictEvents(codec, 0.001, stream=out, every=1e9, clock=clock)
+    alive, sent = 0, 0
+    for k in range(8_000):
+        events.on_message(codec.encode_command(k % 4096, k % 16, ZERO).message)
+        while sent * 16 <= k * 10:
+            cycle, sent = sent, sent + 1
+            if cycle % 10:
+                continue
+            states = {1: NR, 2: NR, 3: NR} if cycle < 100 else {1: OK, 2: OK, 3: OK}
+            if cycle >= 4_000:
+                states[2] = FAULT
+            events.on_message(codec.encode_status(1, cycle % 4096, alive, states).message)
+            alive = (alive + 1) % 16
+    assert sent > 4_000 and 8_000 - sent > 2_048  # it was that far behind
+    changes = [line for line in out.getvalue().splitlines() if "gateway 1:" in line]
+    assert changes == [
+        "cycle 100 (0.100 s): gateway 1: agent 1 NOT_READY -> OK",
+        "cycle 100 (0.100 s): gateway 1: agent 2 NOT_READY -> OK",
+        "cycle 100 (0.100 s): gateway 1: agent 3 NOT_READY -> OK",
+        "cycle 4,000 (4.000 s): gateway 1: agent 2 OK -> FAULT",
+    ]
+
+
 def test_a_failed_run_says_per_gateway_what_it_could_not_judge_and_where_its_log_is(
     system: SystemConfig,
 ) -> None:
