@@ -123,7 +123,7 @@ def replay(
     gateways
         The nodes to run, sharing ``codec``: as a :class:`GatewayGroup` hosts them live, each
         frame is decoded once and given to every node in turn. Their clock is set to the
-        log's (:class:`LogClock`).
+        log's (:class:`LogClock`). One at least (none: ValueError).
     codec
         The gateways' codec; it also decodes the replayed status frames for the summary.
     period
@@ -143,7 +143,7 @@ def replay(
     nodes = list(gateways.values())
     if any(node.codec is not codec for node in nodes):
         raise ValueError("replay: expected gateways sharing the codec given, got another codec")
-    group = GatewayGroup(nodes) if nodes else None
+    group = GatewayGroup(nodes)  # none: ValueError
     started = time.perf_counter()
     fed = sent = 0
 
@@ -159,8 +159,7 @@ def replay(
 
     def watchdog(now: float) -> None:
         clock.now = now
-        if group is not None:
-            emit(group.on_idle(now, timing.sync_timeout, timing.status_interval))
+        emit(group.on_idle(now, timing.sync_timeout, timing.status_interval))
 
     last: float | None = None
     for msg in frames:
@@ -180,10 +179,9 @@ def replay(
                 watchdog(tick)
         last = t
         watchdog(t)
-        if group is not None:
-            emit(group.on_message(msg))
+        emit(group.on_message(msg))
         fed += 1
-    cycles = max((node.reports for node in nodes), default=0)
+    cycles = max(node.reports for node in nodes)
     return ReplayOutcome(observer, fed, sent, cycles, time.perf_counter() - started)
 
 

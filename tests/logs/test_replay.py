@@ -27,7 +27,7 @@ from gateway.bus.codec import FrameCodec, default_dbc_path
 from gateway.cli import main
 from gateway.fdi.thresholds import Thresholds
 from gateway.logs.buslog import BusLogWriter, audit_for, read_log
-from gateway.logs.replay import Pacer, gateway_inputs, play_to_bus
+from gateway.logs.replay import Pacer, gateway_inputs, play_to_bus, replay
 from gateway.model.system import SystemConfig
 from gateway.runtime.node import run_node
 from gateway.runtime.rig import make_gateway_node
@@ -537,3 +537,8 @@ def test_a_node_log_is_complete_after_sigterm_or_sigint(
     assert len(frames) == sent
     assert [codec.decode(m).cycle for m in frames] == list(range(sent))  # type: ignore[union-attr]
     assert f"bus log: {sent} frames in {path}" in err
+
+
+def test_a_replay_needs_a_gateway() -> None:
+    with pytest.raises(ValueError, match="one or more gateways"):
+        replay([], {}, FrameCodec(), period=0.001)
