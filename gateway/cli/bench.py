@@ -64,7 +64,8 @@ def _do_bench(args: argparse.Namespace) -> int:
     designs = ensure_design(system, DEFAULT_DESIGN, REPORTER)
     thresholds = ensure_thresholds(system, designs, DEFAULT_THRESHOLDS, scenario, REPORTER)
     _, signals = hil_scenario(system, None)
-    cost = gateway_cost(system, codec, designs, thresholds, signals, args.cycles)
+    frames = gateway_frames(system, codec, signals, args.cycles)  # made once, timed thrice
+    cost = gateway_cost(system, codec, designs, thresholds, frames)
     per_cycle = cost.per_cycle
     total = cost.total
     rows = [[k, round(v, 1), f"{v / total:.0%}"] for k, v in per_cycle.items()]
@@ -89,11 +90,9 @@ def _do_bench(args: argparse.Namespace) -> int:
         f"needed at {1 / system.frame_period:g} Hz: {1 / system.frame_period:,.0f} cycles/s"
         f" ({cost.frames_per_cycle / system.frame_period:,.0f} frames/s)"
     )
-    floor = cycle_against_floor(
-        system, codec, designs, thresholds, signals, args.cycles, repeats=args.repeats
-    )
+    floor = cycle_against_floor(system, codec, designs, thresholds, frames, repeats=args.repeats)
     ratios = _print_floors(floor, args.repeats)
-    flat = [m for cycle in gateway_frames(system, codec, signals, args.cycles) for m in cycle]
+    flat = [m for cycle in frames for m in cycle]
     ratios |= _print_fanout(bus_fanout(flat, 2 * len(system.agent_ids), args.repeats), args.repeats)
     if args.rig_seconds > 0:
         demo_scenario, _ = hil_scenario(system, None)

@@ -31,6 +31,7 @@ from gateway.fdi.monitor import GatewayMonitor
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.runtime.floors import (
+    Batches,
     CycleFloor,
     DecodeFloor,
     Timing,
@@ -159,16 +160,11 @@ def gateway_cost(
     codec: FrameCodec,
     designs: Mapping[int, FilterDesign],
     thresholds: Thresholds,
-    signals: Signals,
-    cycles: int,
+    frames: Batches,
 ) -> GatewayCost:
-    """Time the gateway of the first agent over the first ``cycles`` cycles of ``signals``.
-
-    ``cycles`` is cut to the length of ``signals``.
-    """
+    """Time the gateway of the first agent over ``frames`` (:func:`gateway_frames`)."""
     from gateway.store.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
 
-    frames = gateway_frames(system, codec, signals, cycles)
     cycles = len(frames)
     i = system.agent_ids[0]
     th = thresholds.gateways[i]
@@ -443,15 +439,13 @@ def cycle_against_floor(
     codec: FrameCodec,
     designs: Mapping[int, FilterDesign],
     thresholds: Thresholds,
-    signals: Signals,
-    cycles: int,
+    frames: Batches,
     repeats: int = 3,
 ) -> CycleAgainstFloor:
-    """Time the first agent's gateway, as it runs, on the first ``cycles`` cycles of
-    ``signals``, and the floors (:mod:`gateway.runtime.floors`) on the same frames."""
+    """Time the first agent's gateway, as it runs, on ``frames`` (:func:`gateway_frames`), and
+    the floors (:mod:`gateway.runtime.floors`) on the same frames."""
     from gateway.store.recording import GatewayRecorder  # noqa: PLC0415 (rerun: slow import)
 
-    frames = gateway_frames(system, codec, signals, cycles)
     i = system.agent_ids[0]
     design, th = designs[i], thresholds.gateways[i]
     flat = [m for batch in frames for m in batch]

@@ -25,7 +25,8 @@ def test_the_reference_cycle_gives_the_products_residuals_on_the_same_frames(
 ) -> None:
     codec = hil_codec(system)
     _, signals = hil_scenario(system, None)
-    result = cycle_against_floor(system, codec, designs, thresholds, signals, 400, repeats=1)
+    frames = gateway_frames(system, codec, signals, 400)
+    result = cycle_against_floor(system, codec, designs, thresholds, frames, repeats=1)
     # Same frames, same filter: equal but for the order of the sums in one fused product.
     assert 0.0 <= result.floor.residual_error < 1e-9
     assert result.frames_in == 4.0  # the SYNC and three positions per cycle
