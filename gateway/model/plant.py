@@ -70,10 +70,10 @@ class SinglePlant:
 
     For a model of a few states numpy's cost per call is the whole cost (an array step is
     ~21 µs, ~2.5 µs for each of its eight operations; here a step is a few µs), and the ECU
-    simulator runs at ``SCHED_FIFO`` on the gateways' cores. The sums are those of the compiled
-    offline simulation, in its order (``gateway/sim/kernel.py``: ``y = sum_j c_j x_j`` from 0;
-    ``x_i = (A x)_i + b_u,i u + b_d,i d + b_f,i f`` over the nonzero entries of ``A``'s row),
-    so an ECU and the offline simulation step the same plant the same way.
+    simulator runs at ``SCHED_FIFO`` on the gateways' cores. The sums are written in the order
+    the compiled offline simulation uses (``gateway/sim/kernel.py``: ``y = sum_j c_j x_j`` from
+    0; ``x_i = (A x)_i + b_u,i u + b_d,i d + b_f,i f`` over the nonzero entries of ``A``'s row);
+    against the array plant they agree to rounding (``tests/model/test_single_plant.py``).
     """
 
     def __init__(self, model: AgentModel, dt: float) -> None:
