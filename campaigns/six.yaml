@@ -16,7 +16,7 @@ seeds:
   faults: {first: 1, count: 30}
   calibration: {first: 1000, count: 180, duration: 61.0}
   validation: {first: 5000, count: 480, duration: 61.0}
-methods: [discrete, paper, bit, kalman]
+methods: [discrete, paper, bit, kalman, cusum]
 paper: {alpha: 0.01, phi: 5.0e+6}
 faults:
   - kind: step

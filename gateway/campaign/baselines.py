@@ -18,6 +18,9 @@ same for all of them (:func:`calibrate_bands`, :func:`alarm_states`):
   model (command input; disturbance as white noise of variance ``(d_max / 3)²``, position
   quantisation ``LSB² / 12``), ``r = ν² / S``, the normalised innovation (chi-square, one
   degree of freedom, one sample: no window).
+* :class:`SequentialDetector` (``cusum``): the deployed filter's residual, whitened, into a
+  bank of two-sided CUSUMs (:mod:`gateway.fdi.sequential`); its "residual" is the bank's
+  statistic, one-sided like the Kalman one, started at the end of the warm-up.
 
 No I/O here: numpy and scipy only, vectorised over runs (one Python loop over cycles).
 """
@@ -36,6 +39,7 @@ from numpy.typing import NDArray
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence, alarms, exceedances
 from gateway.fdi.filter import ResidualFilter
+from gateway.fdi.sequential import CusumSettings, Whitening, cusum_statistic, shift_table
 from gateway.fdi.thresholds import band
 from gateway.model.agents import FloatArray
 from gateway.model.lti import balancing_scale, discretize
@@ -44,8 +48,8 @@ from gateway.model.system import SystemConfig
 from gateway.model.topology import relative_output_map
 from gateway.synthesis.design import FilterDesign
 
-MethodName = Literal["discrete", "paper", "bit", "kalman"]
-METHODS: tuple[MethodName, ...] = ("discrete", "paper", "bit", "kalman")
+MethodName = Literal["discrete", "paper", "bit", "kalman", "cusum"]
+METHODS: tuple[MethodName, ...] = ("discrete", "paper", "bit", "kalman", "cusum")
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,6 +234,33 @@ class KalmanInnovation:
                 nu = record.y[k, :, c] / g.lsb - x @ c_row
                 out[k, :, c] = nu * nu / g.S
                 x = (x + nu[:, None] * l_row[None, :]) @ a_t + record.u[k, :, c, None] @ bu_t
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class SequentialDetector:
+    """The bank of CUSUMs on the deployed filter's residual (own-gateway component of each
+    agent), whitened by ``whitening`` (fitted on fault-free runs of the same filter). The
+    statistic is 0 during the ``warmup_cycles`` and starts from 0 after them: the filter's
+    start-up transient is no evidence, and a CUSUM that had taken it would take long to
+    forget it."""
+
+    designs: Mapping[int, FilterDesign]
+    whitening: Whitening
+    settings: CusumSettings
+    warmup_cycles: int
+    name: MethodName = "cusum"
+    one_sided: bool = True
+
+    def residuals(self, record: Record) -> FloatArray:
+        return self.statistic(_filter_residuals(self.designs, record))
+
+    def statistic(self, r: FloatArray) -> FloatArray:
+        """The statistic of the deployed residuals ``r`` ``(cycles, runs, agents)``."""
+        e = self.whitening.whiten(r)
+        out = np.zeros(r.shape)
+        w = self.warmup_cycles
+        out[w:] = cusum_statistic(e[w:], shift_table(self.whitening, self.settings.shifts))
         return out
 
 

@@ -13,6 +13,7 @@ from gateway.campaign.baselines import METHODS
 from gateway.campaign.spec import Campaign, FaultFamily, SeedSet
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import DEFAULT_ORDER, DEFAULT_SHIFTS, CusumSettings
 from gateway.sim.scenario import FAULT_KINDS
 from gateway.store.config import (
     as_int,
@@ -41,6 +42,7 @@ CAMPAIGN_KEYS = {
     "agents",
     "methods",
     "paper",
+    "cusum",
 }
 FAMILY_KEYS = {"kind", "sizes", "ramp_time", "frequency_hz"}
 SEED_KEYS = {"first", "count", "duration"}
@@ -151,6 +153,13 @@ def campaign_from_mapping(data: Any) -> Campaign:
         ) from exc
     paper = as_mapping(top.get("paper", {}), "paper")
     check_keys(paper, {"alpha", "phi"}, "paper")
+    cusum = as_mapping(top.get("cusum", {}), "cusum")
+    check_keys(cusum, {"order", "shifts"}, "cusum")
+    shifts_raw = cusum.get("shifts", list(DEFAULT_SHIFTS))
+    if not isinstance(shifts_raw, list):
+        raise ConfigError(
+            f"cusum.shifts: expected a list of residual shifts, got {shown(shifts_raw)}"
+        )
     fault_duration = top.get("fault_duration")
     if "margin" in top and "false_alarm_target" in top:
         raise ConfigError(
@@ -180,4 +189,8 @@ def campaign_from_mapping(data: Any) -> Campaign:
         agents=agents,
         paper_alpha=as_number(paper.get("alpha", 0.01), "paper.alpha"),
         paper_phi=as_number(paper.get("phi", 5e6), "paper.phi"),
+        cusum=CusumSettings(
+            order=as_int(cusum.get("order", DEFAULT_ORDER), "cusum.order"),
+            shifts=tuple(as_number(v, f"cusum.shifts[{n}]") for n, v in enumerate(shifts_raw)),
+        ),
     )

@@ -16,18 +16,23 @@ Definitions (the campaign report repeats them):
   ``chi2.ppf(0.95, 2 (n + 1)) / 2 / hours``.
 * The smallest size detected in 95 % of runs is the smallest size of the grid whose detection
   rate is at least 0.95 (``None`` when there is none).
+* Lorden's bound (:func:`lorden_bounds`) is the least mean delay any test held to the
+  false-alarm target can have for a step of the residual, given that residual's own noise
+  (its whitening); a method's mean delay over the bound is how far it is from the optimum.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gateway.errors import ConfigError
+from gateway.fdi.sequential import lorden_delay, signature_delay
 from gateway.model.agents import FloatArray
 from gateway.sim.outcome import rising_edges
 
@@ -149,3 +154,42 @@ def smallest_detected(rates: Mapping[float, float], level: float = 0.95) -> floa
     """Smallest size whose detection rate is at least ``level``."""
     ok = [size for size, rate in rates.items() if rate >= level]
     return min(ok) if ok else None
+
+
+def lorden_bounds(
+    gain: Mapping[int, float],
+    signature: Mapping[int, FloatArray],
+    sizes: Sequence[float],
+    target_per_hour: float,
+    frame_period: float,
+) -> dict[str, Any]:
+    """Two lower bounds on the mean delay, in seconds, per step size and agent, for a test held
+    to ``target_per_hour`` false alarms per hour over all agents (so each agent's mean time to
+    a false alarm is ``len(gain) / target`` hours):
+
+    * ``steady``: Lorden's, for a change of the whitened mean by the step's steady shift,
+      ``gain[j] * size`` (:attr:`gateway.fdi.sequential.Whitening.gain`; the deployed filter's
+      steady fault gain is 1), what a test for a change of unknown size is measured against;
+    * ``signature``: the same bound for the step's actual whitened signature,
+      ``signature[j] * size`` per cycle after the onset
+      (:func:`gateway.fdi.sequential.step_signature`): the filter's transient at the onset
+      carries information a test matched to it could use.
+
+    Sizes and agents are keyed as the summary keys them."""
+    if not (target_per_hour > 0 and math.isfinite(target_per_hour)):
+        raise ConfigError(f"Lorden bound: expected a target > 0 per hour, got {target_per_hour!r}")
+    arl = len(gain) * 3600.0 / target_per_hour / frame_period
+    agents = sorted(gain)
+    return {
+        "arl_cycles": arl,
+        "frame_period": frame_period,
+        "gain": {str(j): gain[j] for j in agents},
+        "steady": {
+            repr(s): {str(j): lorden_delay(abs(gain[j]) * s, arl) * frame_period for j in agents}
+            for s in sizes
+        },
+        "signature": {
+            repr(s): {str(j): signature_delay(signature[j] * s, arl) * frame_period for j in agents}
+            for s in sizes
+        },
+    }

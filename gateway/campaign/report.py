@@ -31,6 +31,7 @@ METHOD_TITLES = {
     "paper": "Theorem 1 filter (ZOH)",
     "bit": "BIT limit check",
     "kalman": "Kalman innovation",
+    "cusum": "CUSUM bank on the whitened deployed residual",
 }
 
 # What a fault kind's size is measured in (gateway/sim/scenario.py).
@@ -165,7 +166,30 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
                 for (kind, size), matrix in confusion_by_cell(size_rows, agent_ids).items()
             },
         }
+    if run.lorden is not None:
+        summary["lorden"] = dict(run.lorden) | {"ratios": _lorden_ratios(summary, run.lorden)}
     return summary
+
+
+def _lorden_ratios(summary: Mapping[str, Any], lorden: Mapping[str, Any]) -> dict[str, Any]:
+    """Per bound, method, step size and agent: the method's mean delay over the bound (None:
+    never detected)."""
+    out: dict[str, Any] = {}
+    for which in ("steady", "signature"):
+        out[which] = {}
+        for m, ms in summary["methods"].items():
+            sizes = ms["kinds"].get("step", {}).get("sizes", {})
+            out[which][m] = {
+                size: {
+                    j: None
+                    if (cell := sizes.get(size, {}).get("agents", {}).get(j)) is None
+                    or cell["mean_delay"] is None
+                    else cell["mean_delay"] / bound
+                    for j, bound in by_agent.items()
+                }
+                for size, by_agent in lorden[which].items()
+            }
+    return out
 
 
 # --- Markdown -----------------------------------------------------------------------------------
@@ -202,8 +226,9 @@ def threshold_rule(campaign: Campaign) -> str:
         f" {campaign.false_alarm_target:g} alarm(s) per fault-free hour (any agent): on the"
         f" {hours:.3g} h of calibration runs (after a {campaign.warmup:g} s warm-up) its bands"
         f" (its sup/inf band about the band's centre, or its sup for the one-sided Kalman"
-        f" statistic, scaled by one level per method) are the narrowest that raise at most"
-        f" {allowed_alarms(campaign.false_alarm_target, hours)} alarms (`gateway/fa_target.py`)."
+        f" and CUSUM statistics, scaled by one level per method) are the narrowest that raise"
+        f" at most {allowed_alarms(campaign.false_alarm_target, hours)} alarms"
+        " (`gateway/campaign/fa_target.py`)."
     )
 
 
@@ -402,6 +427,7 @@ def markdown(
         ]
         parts += [f"`{m}`:", "", _md_table(["true \\ blamed", *cols], rows), ""]
     parts += confusion_by_size_section(campaign, summary, agent_ids)
+    parts += lorden_section(summary)
     if figures:
         parts += ["## Figures", "", *[f"![{p.stem}]({p.name})" for p in figures], ""]
     parts += [
@@ -418,6 +444,79 @@ def markdown(
         "",
     ]
     return "\n".join(parts)
+
+
+def lorden_section(summary: Mapping[str, Any]) -> list[str]:
+    """Each method's mean delay on the step faults against the two lower bounds."""
+    lorden = summary.get("lorden")
+    if lorden is None:
+        return []
+    hours = lorden["arl_cycles"] * lorden["frame_period"] / 3600.0
+    parts = [
+        "## Delay against Lorden's bound (step faults)",
+        "",
+        "No test whose mean time to a false alarm is at least γ cycles can detect a shift θ of"
+        " a white Gaussian residual with a mean delay below ln(γ) / (θ² / 2) cycles (Lorden"
+        " 1971, asymptotically in γ). Here γ is each agent's share of the false-alarm target"
+        f" ({lorden['arl_cycles']:.3g} cycles, {hours:.3g} h), and the residual is the"
+        " deployed one, whitened with its own noise model fitted on fault-free runs"
+        " (`gateway/fdi/sequential.py`). Two bounds:",
+        "",
+        "- *steady*: θ = the step's steady shift of the whitened residual, its size times the"
+        " whitened gain ("
+        + ", ".join(f"agent {j}: {g:.4g}" for j, g in lorden["gain"].items())
+        + " per unit of residual): the bound for a change of the mean, what a test for a change"
+        " of unknown size (the CUSUM bank) is measured against;",
+        "- *signature*: the same information count, ln(γ) = Σ θ_k² / 2, for the step's actual"
+        " whitened signature θ_k, k cycles after the onset (the plant and filter driven by"
+        " the fault alone). Where the filter's transient at the onset is large against the"
+        " noise at those frequencies, a test matched to that transient could be far faster"
+        " than the steady bound; it would be a test for this fault shape only, and it leans"
+        " on the model's fastest dynamics.",
+        "",
+        "A ratio is a method's mean delay over its detected runs divided by the bound (1 is"
+        " the bound; below 1 against *steady* means the method profited from the onset"
+        " transient). The bounds are the deployed residual's; the other methods' residuals"
+        " carry other noise, so for them a ratio says how far they are from what the deployed"
+        " residual allows.",
+        "",
+    ]
+    headers = [
+        "method",
+        "step size",
+        "agent",
+        "steady bound s",
+        "signature bound s",
+        "mean delay s",
+        "ratio to steady",
+        "ratio to signature",
+        "detected",
+    ]
+    rows = []
+    ratios = lorden["ratios"]
+    for m, ms in summary["methods"].items():
+        sizes = ms["kinds"].get("step", {}).get("sizes", {})
+        for size, by_agent in lorden["steady"].items():
+            for j, bound in by_agent.items():
+                cell = sizes.get(size, {}).get("agents", {}).get(j)
+                if cell is None:
+                    continue
+                steady = ratios["steady"][m][size][j]
+                matched = ratios["signature"][m][size][j]
+                rows.append(
+                    [
+                        m,
+                        f"{float(size):g}",
+                        j,
+                        f"{bound:.4f}",
+                        f"{lorden['signature'][size][j]:.4f}",
+                        _sec(cell["mean_delay"]),
+                        "-" if steady is None else f"{steady:.2f}",
+                        "-" if matched is None else f"{matched:.3g}",
+                        _pct(cell["detection_rate"]),
+                    ]
+                )
+    return [*parts, _md_table(headers, rows), ""]
 
 
 def confusion_by_size_section(

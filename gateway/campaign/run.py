@@ -29,11 +29,12 @@ from gateway.campaign.baselines import (
     MethodName,
     PaperFilter,
     Record,
+    SequentialDetector,
     alarm_states,
     calibrate_bands,
 )
 from gateway.campaign.fa_target import alarm_count, allowed_alarms, bands_at, level_for, normalise
-from gateway.campaign.metrics import alarm_onsets, fault_outcomes
+from gateway.campaign.metrics import alarm_onsets, fault_outcomes, lorden_bounds
 from gateway.campaign.spec import (
     Campaign,
     Unit,
@@ -43,8 +44,10 @@ from gateway.campaign.spec import (
     work_units,
 )
 from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import CusumSettings, Whitening, fit_whitening, step_signature
 from gateway.fdi.thresholds import design_fingerprint
 from gateway.model.agents import FloatArray, stable_hash
+from gateway.model.lti import discretize
 from gateway.model.system import PaperParameters, SystemConfig
 from gateway.sim.scenario import generate
 from gateway.sim.simulate import simulate
@@ -73,6 +76,8 @@ class UnitContext:
     persistence: Persistence
     false_alarm_target: float | None = None
     bands: Mapping[str, Bands] | None = None  # None: this is the calibration context
+    cusum: CusumSettings = field(default_factory=CusumSettings)
+    whitening: Whitening | None = None  # None: no cusum method
 
     @classmethod
     def for_campaign(
@@ -81,17 +86,24 @@ class UnitContext:
         system: SystemConfig,
         discrete: Mapping[int, FilterDesign],
         paper: Mapping[int, FilterDesign] | None,
+        whitening: Whitening | None = None,
     ) -> UnitContext:
-        """The calibration context of ``campaign`` (``paper`` dropped when it has no design)."""
+        """The calibration context of ``campaign`` (``paper`` dropped when it has no design,
+        ``cusum`` when it has no whitening)."""
+        dropped = {"paper"} if paper is None else set()
+        if whitening is None:
+            dropped.add("cusum")
         return cls(
             system=system,
-            methods=tuple(m for m in campaign.methods if m != "paper" or paper is not None),
+            methods=tuple(m for m in campaign.methods if m not in dropped),
             discrete=discrete,
             paper=paper,
             warmup=campaign.warmup,
             margin=campaign.margin,
             persistence=campaign.persistence,
             false_alarm_target=campaign.false_alarm_target,
+            cusum=campaign.cusum,
+            whitening=whitening,
         )
 
     def fingerprint(self) -> str:
@@ -103,9 +115,18 @@ class UnitContext:
         bands = None
         if self.bands is not None:
             bands = {m: [b.upper.tolist(), b.lower.tolist()] for m, b in sorted(self.bands.items())}
+        sequential = None
+        if self.whitening is not None:
+            w = self.whitening
+            sequential = {
+                "order": self.cusum.order,
+                "shifts": list(self.cusum.shifts),
+                "whitening": [w.mean.tolist(), w.ar.tolist(), w.sigma.tolist()],
+            }
         return stable_hash(
             {
                 "model_hash": self.system.model_hash,
+                "sequential": sequential,
                 "methods": list(self.methods),
                 "designs": designs,
                 "warmup": self.warmup,
@@ -128,6 +149,9 @@ def detectors(ctx: UnitContext) -> list[Detector]:
             out.append(BuiltInTest(ctx.system))
         elif m == "kalman":
             out.append(KalmanInnovation.for_system(ctx.system))
+        elif m == "cusum" and ctx.whitening is not None:
+            warm = round(ctx.warmup / ctx.system.frame_period)
+            out.append(SequentialDetector(ctx.discrete, ctx.whitening, ctx.cusum, warm))
     return out
 
 
@@ -233,6 +257,54 @@ class CampaignRun:
     executed: int = 0
     reused: int = 0
     complete: bool = True
+    whitening: Whitening | None = None  # the cusum method's, when it ran
+    lorden: dict[str, Any] | None = None  # metrics.lorden_bounds for the step faults
+
+
+WHITENING_RUNS = BATCH_RUNS  # the first calibration seeds, fault-free: the whitening's fit
+
+
+def _whitening(
+    campaign: Campaign,
+    system: SystemConfig,
+    discrete: Mapping[int, FilterDesign],
+    out: Path,
+    note: Note,
+) -> Whitening | None:
+    """The cusum method's whitening of the deployed residuals, fitted on the first
+    :data:`WHITENING_RUNS` calibration runs (kept in ``<out>/whitening.json`` with what it
+    was fitted for, and refitted when that changed). None when the campaign has no cusum."""
+    if "cusum" not in campaign.methods:
+        return None
+    unit = Unit(
+        "calibration",
+        campaign.calibration.seeds[:WHITENING_RUNS],
+        campaign.calibration.duration,
+        disturbance=campaign.disturbance,
+    )
+    key = {
+        "model_hash": system.model_hash,
+        "designs": {str(i): design_fingerprint(d) for i, d in sorted(discrete.items())},
+        "unit": unit.key(),
+        "warmup": campaign.warmup,
+        "order": campaign.cusum.order,
+    }
+    path = out / "whitening.json"
+    if path.exists():
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if data.get("key") == key:
+            return Whitening(np.array(data["mean"]), np.array(data["ar"]), np.array(data["sigma"]))
+    note(
+        f"fitting the cusum whitening (order {campaign.cusum.order}) on {len(unit.seeds)}"
+        " fault-free calibration runs"
+    )
+    warm = round(campaign.warmup / system.frame_period)
+    det = DeployedFilter(discrete)
+    chunks = (det.residuals(record)[warm:] for record in _records(unit, system))
+    w = fit_whitening(chunks, campaign.cusum.order)
+    payload = {"key": key, "mean": w.mean.tolist(), "ar": w.ar.tolist(), "sigma": w.sigma.tolist()}
+    write_json(path, payload)
+    return w
 
 
 def _designs(
@@ -331,12 +403,13 @@ def run_campaign(
     say: Note = note or (lambda _: None)
     show = progress or (lambda *_: None)
     discrete, paper, notes = _designs(campaign, system, out, say)
-    ctx = UnitContext.for_campaign(campaign, system, discrete, paper)
+    whitening = _whitening(campaign, system, discrete, out, say)
+    ctx = UnitContext.for_campaign(campaign, system, discrete, paper, whitening)
     cal_results, ran, reused, complete = _execute(
         [calibration_unit(campaign)], ctx, executor, unit_dir, show, limit
     )
     if not cal_results:
-        return CampaignRun({}, [], notes, ran, reused, complete=False)
+        return CampaignRun({}, [], notes, ran, reused, complete=False, whitening=whitening)
     calibration = cal_results[0]
     for m, v in calibration["methods"].items():
         if "level" in v and v["alarms"] < v["allowed"]:
@@ -365,6 +438,31 @@ def run_campaign(
     results, ran2, reused2, complete2 = _execute(
         work_units(campaign, system), ctx, executor, unit_dir, show, left
     )
+    lorden = None
+    step_sizes = [s for f in campaign.faults if f.kind == "step" for s in f.sizes]
+    if whitening is not None and campaign.false_alarm_target is not None and step_sizes:
+        gain = dict(zip(system.agent_ids, whitening.gain.tolist(), strict=True))
+        window = round((campaign.duration - campaign.onset) / system.frame_period)
+        signature = {
+            j: step_signature(
+                discrete[j], discretize(system.models[j], system.frame_period), whitening, c, window
+            )
+            for c, j in enumerate(system.agent_ids)
+        }
+        lorden = lorden_bounds(
+            gain,
+            signature,
+            sorted(set(step_sizes)),
+            campaign.false_alarm_target,
+            system.frame_period,
+        )
     return CampaignRun(
-        calibration, results, notes, ran + ran2, reused + reused2, complete and complete2
+        calibration,
+        results,
+        notes,
+        ran + ran2,
+        reused + reused2,
+        complete and complete2,
+        whitening,
+        lorden,
     )

@@ -29,6 +29,7 @@ from typing import Any, Literal
 from gateway.campaign.baselines import METHODS, MethodName
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import CusumSettings
 from gateway.model.agents import stable_hash
 from gateway.model.plant import POSITION_BITS
 from gateway.model.system import SystemConfig
@@ -118,6 +119,7 @@ class Campaign:
     persistence: Persistence = field(default_factory=Persistence)
     paper_alpha: float = 0.01
     paper_phi: float = 5e6
+    cusum: CusumSettings = field(default_factory=CusumSettings)
     description: str = ""
 
     def __post_init__(self) -> None:

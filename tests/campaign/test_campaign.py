@@ -15,10 +15,11 @@ from gateway.campaign.baselines import Bands
 from gateway.campaign.fa_target import allowed_alarms
 from gateway.campaign.load import campaign_from_mapping, load_campaign, resolve_system
 from gateway.campaign.report import write_report
-from gateway.campaign.run import UnitContext, detectors, run_campaign, run_unit
+from gateway.campaign.run import UnitContext, _whitening, detectors, run_campaign, run_unit
 from gateway.campaign.spec import Campaign, Unit, calibration_unit, work_units
 from gateway.cli import main
 from gateway.errors import ConfigError
+from gateway.fdi.sequential import CusumSettings
 from gateway.model.system import SystemConfig
 from gateway.store.artifacts import save_designs
 from gateway.synthesis.design import FilterDesign
@@ -36,7 +37,7 @@ TINY: dict[str, Any] = {
         "calibration": {"first": 1000, "count": 2},
         "validation": {"first": 5000, "count": 2},
     },
-    "methods": ["discrete", "bit", "kalman"],
+    "methods": ["discrete", "bit", "kalman", "cusum"],
     "agents": [1, 3],
     "faults": [
         {"kind": "step", "sizes": [0.1]},
@@ -142,6 +143,63 @@ def test_interrupted_campaign_resumes_without_redoing_units(
     assert summary["methods"]["discrete"]["kinds"]["step"]["sizes"]["0.1"]["detection_rate"] == 1
     assert summary["methods"]["discrete"]["kinds"]["jam"]["all"]["detection_rate"] == 1
     assert calibration_unit(campaign).kind == "calibration"
+    assert summary["methods"]["cusum"]["kinds"]["step"]["sizes"]["0.1"]["detection_rate"] == 1
+    assert "lorden" not in summary  # the sup/inf rule sets no false-alarm rate to bound by
+
+
+def test_a_targeted_campaign_rates_every_method_against_lordens_bound(
+    tmp_path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
+) -> None:
+    data = {
+        **{k: v for k, v in TINY.items() if k != "margin"},
+        "false_alarm_target": 1.0,
+        "faults": [{"kind": "step", "sizes": [0.03, 0.1]}],
+    }
+    campaign = campaign_from_mapping(data)
+    out = _prepared(tmp_path / "out", system, designs)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        run = run_campaign(campaign, system, out, pool)
+    report, summary = write_report(campaign, system.agent_ids, run, out)
+    lorden = summary["lorden"]
+    assert lorden["arl_cycles"] == pytest.approx(3 * 3600 / system.frame_period)
+    for size in ("0.03", "0.1"):
+        for j in ("1", "3"):  # the agents with fault runs
+            cell = summary["methods"]["cusum"]["kinds"]["step"]["sizes"][size]["agents"][j]
+            for which in ("steady", "signature"):
+                bound = lorden[which][size][j]
+                ratio = lorden["ratios"][which]["cusum"][size][j]
+                assert bound > 0 and ratio == pytest.approx(cell["mean_delay"] / bound)
+        # Agent 2 has a bound but no fault runs: no ratio.
+        assert lorden["ratios"]["steady"]["cusum"][size]["2"] is None
+    # A shift 10/3 times larger: (3/10)² of the steady bound.
+    for j in ("1", "2", "3"):
+        assert lorden["steady"]["0.1"][j] == pytest.approx(
+            lorden["steady"]["0.03"][j] / 11.11, rel=1e-3
+        )
+    text = report.read_text(encoding="utf-8")
+    assert "## Delay against Lorden's bound (step faults)" in text
+    assert "| cusum | 0.1 | 3 |" in text and "| discrete | 0.03 | 1 |" in text
+
+
+def test_the_whitening_is_kept_and_refitted_when_its_inputs_change(
+    tmp_path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
+) -> None:
+    campaign = _tiny()
+    out = _prepared(tmp_path / "out", system, designs)
+    said: list[str] = []
+    first = _whitening(campaign, system, designs, out, said.append)
+    again = _whitening(campaign, system, designs, out, said.append)
+    assert first is not None and again is not None
+    assert len([s for s in said if "fitting the cusum whitening" in s]) == 1
+    # Read back bit for bit: a resumed campaign's fingerprint, and so its units, are the same.
+    for name in ("mean", "ar", "sigma"):
+        assert np.array_equal(getattr(first, name), getattr(again, name))
+    other = dataclasses.replace(campaign, cusum=CusumSettings(order=3))
+    refit = _whitening(other, system, designs, out, said.append)
+    assert refit is not None and refit.order == 3
+    assert len([s for s in said if "fitting the cusum whitening" in s]) == 2
+    without = dataclasses.replace(campaign, methods=("discrete",))
+    assert _whitening(without, system, designs, out, said.append) is None
 
 
 @pytest.fixture(scope="session")
@@ -254,7 +312,9 @@ def test_campaign_target_rule_holds_on_its_own_calibration_runs(
         "seeds": {**TINY["seeds"], "calibration": {"first": 1000, "count": 8}},
     }
     campaign = campaign_from_mapping(data)
-    ctx = UnitContext.for_campaign(campaign, system, designs, None)
+    whitening = _whitening(campaign, system, designs, tmp_path, lambda _: None)
+    ctx = UnitContext.for_campaign(campaign, system, designs, None, whitening)
+    assert "cusum" in ctx.methods
     cal_unit = calibration_unit(campaign)
     cal = run_unit(cal_unit, ctx)
     hours = 8 * (4.0 - campaign.warmup) / 3600

@@ -46,6 +46,7 @@ def _loaded_after(statement: str) -> list[str]:
         "gateway.fdi.filter",
         "gateway.fdi.decision",
         "gateway.fdi.thresholds",
+        "gateway.fdi.sequential",
     ],
 )
 def test_fdi_core_loads_no_io_or_upper_layer(module: str) -> None:

@@ -1,0 +1,276 @@
+"""A sequential test on the whitened residual: a bank of two-sided CUSUMs, beside the threshold
+and persistence of :mod:`gateway.fdi.decision`.
+
+The residual of a fault-free run is coloured noise (the filter's response to band-limited
+disturbances): its neighbouring cycles are almost equal, so a threshold on ``r`` sees one
+sample's worth of evidence where a hundred cycles of a small shift hold a hundred. The test
+here first *whitens* the residual with an autoregressive model fitted on fault-free runs,
+
+    ``e_k = ((r_k - mean) - sum_i a_i (r_{k-1-i} - mean)) / sigma``,
+
+which is white, unit-variance and Gaussian on those runs (kurtosis 3.00 measured on the
+paper's system), and then runs Page's CUSUM for a change of the mean of ``e`` by ``±theta``:
+
+    ``g_k = max(0, g_{k-1} + theta (±e_k) - theta² / 2)``,
+
+the log-likelihood ratio of the change against no change, maximised over the change time. A
+change of unknown size is covered by a *bank* of CUSUMs tuned for several sizes: the
+statistic is the largest of them (each is in nats, so they compare), which approaches the
+generalised likelihood ratio test over the sizes between.
+
+A shift ``s`` of the residual (a step fault, once the filter has settled) is a shift
+``theta = s (1 - sum_i a_i) / sigma`` of ``e``: :attr:`Whitening.gain`. The bank is tuned in
+residual units and converted per component with this gain.
+
+:func:`lorden_delay` is the bound no test can beat: among the tests whose mean time to a
+false alarm is at least ``gamma`` cycles, the worst-case mean delay to detect a change of
+Kullback-Leibler information ``I`` per cycle is at least ``ln(gamma) / I`` as ``gamma``
+grows (Lorden 1971); for a Gaussian shift ``theta``, ``I = theta² / 2``. The CUSUM tuned for
+``theta`` reaches it.
+
+No I/O: numpy only. :func:`cusum_statistic` (offline, vectorised over runs) and
+:class:`SequentialTest` (one cycle at a time, what a gateway runs) give the same values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.errors import ConfigError
+from gateway.fdi.filter import ResidualFilter
+from gateway.model.agents import FloatArray
+from gateway.model.lti import DiscreteAgent
+from gateway.model.topology import relative_output_map
+from gateway.synthesis.design import FilterDesign, frozen
+
+DEFAULT_ORDER = 8  # autoregressive order of the whitening (docs/decision.md: why 8)
+DEFAULT_SHIFTS = (0.01, 0.03, 0.1)  # residual shifts the CUSUMs are tuned for
+MAX_ORDER = 64
+
+
+@dataclass(frozen=True, slots=True)
+class CusumSettings:
+    """How the sequential test is built: the whitening's ``order`` and the residual
+    ``shifts`` its CUSUMs are tuned for."""
+
+    order: int = DEFAULT_ORDER
+    shifts: tuple[float, ...] = DEFAULT_SHIFTS
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.order, int) and 1 <= self.order <= MAX_ORDER):
+            raise ConfigError(
+                f"cusum.order: expected an integer 1..{MAX_ORDER}, got {self.order!r}"
+            )
+        shifts = tuple(float(s) for s in self.shifts)
+        if not shifts or not all(math.isfinite(s) and s > 0 for s in shifts):
+            raise ConfigError(
+                f"cusum.shifts: expected residual shifts > 0, got {list(self.shifts)}"
+            )
+        object.__setattr__(self, "shifts", shifts)
+
+
+@dataclass(frozen=True, slots=True)
+class Whitening:
+    """Per component an autoregressive model of the fault-free residual: ``mean`` ``(m,)``,
+    ``ar`` ``(order, m)`` (``ar[i]`` multiplies the residual ``i + 1`` cycles back) and the
+    standard deviation ``sigma`` ``(m,)`` of what it leaves."""
+
+    mean: FloatArray
+    ar: FloatArray
+    sigma: FloatArray
+
+    def __post_init__(self) -> None:
+        mean, ar, sigma = (frozen(v) for v in (self.mean, self.ar, self.sigma))
+        m = mean.shape[0] if mean.ndim == 1 else -1
+        if m < 1 or ar.ndim != 2 or ar.shape[1] != m or sigma.shape != (m,):
+            raise ConfigError(
+                "whitening: expected mean (m,), ar (order, m) and sigma (m,), got"
+                f" {mean.shape}, {ar.shape} and {sigma.shape}"
+            )
+        if not (np.all(np.isfinite(ar)) and np.all(np.isfinite(mean))):
+            raise ConfigError("whitening: expected finite coefficients")
+        if not np.all((sigma > 0) & np.isfinite(sigma)):
+            raise ConfigError(f"whitening: expected sigma > 0, got {sigma.tolist()}")
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "ar", ar)
+        object.__setattr__(self, "sigma", sigma)
+
+    @property
+    def order(self) -> int:
+        return int(self.ar.shape[0])
+
+    @property
+    def components(self) -> int:
+        return int(self.mean.shape[0])
+
+    @property
+    def gain(self) -> FloatArray:
+        """Shift of ``e`` per unit of steady shift of the residual, per component."""
+        return np.asarray((1.0 - self.ar.sum(axis=0)) / self.sigma)
+
+    def whiten(self, r: FloatArray) -> FloatArray:
+        """``e`` of residuals ``(cycles, runs, m)``; the residual before the first cycle is
+        taken at its mean (as :class:`SequentialTest` starts)."""
+        p = self.order
+        x = r - self.mean
+        padded = np.concatenate([np.zeros((p, *x.shape[1:])), x], axis=0)
+        e = x.copy()
+        for i in range(p):
+            e -= self.ar[i] * padded[p - 1 - i : padded.shape[0] - 1 - i]
+        return np.asarray(e / self.sigma)
+
+
+def fit_whitening(chunks: Iterable[FloatArray], order: int = DEFAULT_ORDER) -> Whitening:
+    """Least-squares autoregressive fit per component on fault-free residual batches
+    ``(cycles, runs, m)`` (warm-up removed), each run on its own (no lag crosses runs)."""
+    if not (isinstance(order, int) and order >= 1):
+        raise ConfigError(f"whitening order: expected an integer >= 1, got {order!r}")
+    chunks = list(chunks)
+    if not chunks:
+        raise ConfigError("whitening: expected at least one batch of residuals, got none")
+    m = chunks[0].shape[-1]
+    if any(c.ndim != 3 or c.shape[2] != m or c.shape[0] <= 2 * order for c in chunks):
+        raise ConfigError(
+            f"whitening: expected batches (cycles > {2 * order}, runs, {m}),"
+            f" got {[c.shape for c in chunks]}"
+        )
+    if any(not np.all(np.isfinite(c)) for c in chunks):
+        raise ConfigError("whitening: expected finite fault-free residuals")
+    count = sum(c.shape[0] * c.shape[1] for c in chunks)
+    mean = np.sum([c.sum(axis=(0, 1)) for c in chunks], axis=0) / count
+    gram = np.zeros((m, order, order))
+    cross = np.zeros((m, order))
+    for c in chunks:
+        x = c - mean
+        for run in range(x.shape[1]):
+            lags = np.stack([x[order - 1 - i : x.shape[0] - 1 - i, run] for i in range(order)])
+            target = x[order:, run]  # lags: (order, cycles - order, m)
+            gram += np.einsum("ikm,jkm->mij", lags, lags)
+            cross += np.einsum("ikm,km->mi", lags, target)
+    ar = np.stack([np.linalg.solve(gram[j], cross[j]) for j in range(m)], axis=1)
+    square = np.zeros(m)
+    for c in chunks:
+        x = c - mean
+        e = x[order:].copy()
+        for i in range(order):
+            e -= ar[i] * x[order - 1 - i : x.shape[0] - 1 - i]
+        square += (e**2).sum(axis=(0, 1))
+    sigma = np.sqrt(square / sum((c.shape[0] - order) * c.shape[1] for c in chunks))
+    return Whitening(mean=mean, ar=ar, sigma=sigma)
+
+
+def shift_table(whitening: Whitening, shifts: Sequence[float]) -> FloatArray:
+    """``theta`` ``(bank, m)``: each residual shift of ``shifts`` in whitened units."""
+    values = np.asarray(shifts, dtype=float)
+    if values.ndim != 1 or values.size == 0 or not np.all((values > 0) & np.isfinite(values)):
+        raise ConfigError(f"CUSUM shifts: expected residual shifts > 0, got {list(shifts)}")
+    return np.asarray(values[:, None] * np.abs(whitening.gain)[None, :])
+
+
+def cusum_statistic(e: FloatArray, theta: FloatArray) -> FloatArray:
+    """The bank's statistic ``(cycles, runs, m)`` on whitened residuals ``e`` of that shape
+    (every CUSUM starting at 0): the largest over the bank and both signs."""
+    g = np.zeros((2, theta.shape[0], *e.shape[1:]))  # (sign, bank, runs, m)
+    th = theta[None, :, None, :] * np.array([1.0, -1.0])[:, None, None, None]
+    drift = theta[None, :, None, :] ** 2 / 2.0
+    out = np.empty(e.shape)
+    for k in range(e.shape[0]):
+        g += th * e[k] - drift
+        np.maximum(g, 0.0, out=g)
+        out[k] = g.max(axis=(0, 1))
+    return out
+
+
+class SequentialTest:
+    """:meth:`Whitening.whiten` and :func:`cusum_statistic` one cycle at a time for the ``m``
+    components of one gateway: ``step(r)`` returns the statistic of this cycle."""
+
+    def __init__(self, whitening: Whitening, shifts: Sequence[float]) -> None:
+        self.whitening = whitening
+        self._theta = shift_table(whitening, shifts)
+        m = whitening.components
+        self._history = np.zeros((whitening.order, m))  # centred residuals, newest first
+        self._g = np.zeros((2, self._theta.shape[0], m))
+        self._signed = self._theta[None] * np.array([1.0, -1.0])[:, None, None]
+        self._drift = self._theta[None] ** 2 / 2.0
+
+    def reset(self, component: int) -> None:
+        """Forget a component's history and evidence (after its source came back)."""
+        self._history[:, component] = 0.0
+        self._g[:, :, component] = 0.0
+
+    def step(self, r: FloatArray) -> FloatArray:
+        w = self.whitening
+        x = r - w.mean
+        e = (x - np.einsum("im,im->m", w.ar, self._history)) / w.sigma
+        self._history[1:] = self._history[:-1]
+        self._history[0] = x
+        g = self._g
+        g += self._signed * e - self._drift
+        np.maximum(g, 0.0, out=g)
+        return np.asarray(g.max(axis=(0, 1)))
+
+
+def lorden_delay(theta: float, arl_cycles: float) -> float:
+    """Lorden's lower bound on the worst-case mean detection delay, in cycles, of a change of
+    the whitened mean by ``theta`` for a test whose mean time to a false alarm is
+    ``arl_cycles`` (its asymptotic form ``ln(gamma) / (theta² / 2)``)."""
+    if not (theta > 0 and math.isfinite(theta)):
+        raise ConfigError(f"Lorden bound: expected a shift > 0, got {theta!r}")
+    if not arl_cycles > 1:
+        raise ConfigError(
+            f"Lorden bound: expected a mean time to false alarm > 1 cycle, got {arl_cycles!r}"
+        )
+    return math.log(arl_cycles) / (theta**2 / 2.0)
+
+
+def signature_delay(theta: FloatArray, arl_cycles: float) -> float:
+    """Lorden's bound for a change whose whitened signature varies: ``theta[k]`` is the shift
+    of ``e`` ``k`` cycles after the change. The information accumulates as
+    ``sum theta[k]² / 2`` and no test detects before it reaches ``ln(gamma)`` (for a constant
+    ``theta`` this is :func:`lorden_delay`); past the end of ``theta`` its last value holds.
+    In cycles, interpolated within the cycle that crosses."""
+    if theta.ndim != 1 or theta.size == 0 or not np.all(np.isfinite(theta)):
+        raise ConfigError(f"Lorden bound: expected a finite signature, got shape {theta.shape}")
+    if not arl_cycles > 1:
+        raise ConfigError(
+            f"Lorden bound: expected a mean time to false alarm > 1 cycle, got {arl_cycles!r}"
+        )
+    need = math.log(arl_cycles)
+    info = np.cumsum(theta**2 / 2.0)
+    k = int(np.searchsorted(info, need))
+    if k < info.size:
+        before = float(info[k - 1]) if k > 0 else 0.0
+        return k + (need - before) / float(info[k] - before)
+    last = float(theta[-1]) ** 2 / 2.0
+    if last <= 0.0:
+        return math.inf
+    return info.size + (need - float(info[-1])) / last
+
+
+def step_signature(
+    design: FilterDesign, plant: DiscreteAgent, whitening: Whitening, component: int, cycles: int
+) -> FloatArray:
+    """The whitened shift ``theta[k]`` of a unit step fault of ``plant``'s agent on gateway
+    ``design``'s residual component ``component`` (the agent's own), ``k`` cycles after the
+    onset: the plant driven by the fault alone through ``B_f`` (no command, disturbance or
+    quantisation: the signature is linear in the fault), the other agents at rest, the filter
+    and the whitening fed the deviation it makes."""
+    q = design.members.index(plant.agent_id)
+    z_map = relative_output_map(len(design.members)).T
+    filt = ResidualFilter(design, runs=1)
+    u = np.zeros((1, len(design.members)))
+    x = np.zeros(plant.A.shape[0])
+    r = np.empty(cycles)
+    for k in range(cycles):
+        y = np.zeros((1, len(design.members)))
+        y[0, q] = (plant.C @ x).item()
+        r[k] = filt.step(y @ z_map, u)[0, q]
+        x = plant.A @ x + plant.B_f[:, 0]
+    column = np.zeros((cycles, 1, whitening.components))
+    column[:, 0, component] = r + whitening.mean[component]
+    return np.asarray(whitening.whiten(column)[:, 0, component])

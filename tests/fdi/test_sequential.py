@@ -1,0 +1,145 @@
+"""The sequential test: whitening, the CUSUM bank live and offline, Lorden's bound."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gateway.errors import ConfigError
+from gateway.fdi.sequential import (
+    CusumSettings,
+    SequentialTest,
+    Whitening,
+    cusum_statistic,
+    fit_whitening,
+    lorden_delay,
+    shift_table,
+    signature_delay,
+    step_signature,
+)
+from gateway.model.lti import discretize
+from gateway.model.system import SystemConfig
+from gateway.synthesis.design import FilterDesign
+
+AR = np.array([[1.6, 1.2], [-0.7, -0.3]])  # two stationary AR(2) components
+
+
+def _ar_process(cycles: int, runs: int, seed: int) -> np.ndarray:
+    """``x_k = 1.6 x_{k-1} - 0.7 x_{k-2} + w`` and ``1.2, -0.3`` with unit and 0.5 noise,
+    plus means 2 and -1: ``(cycles, runs, 2)``."""
+    rng = np.random.default_rng(seed)
+    w = rng.standard_normal((cycles + 200, runs, 2)) * np.array([1.0, 0.5])
+    x = np.zeros_like(w)
+    for k in range(2, x.shape[0]):
+        x[k] = AR[0] * x[k - 1] + AR[1] * x[k - 2] + w[k]
+    return x[200:] + np.array([2.0, -1.0])
+
+
+def test_fit_recovers_an_autoregressive_process_and_whitens_it() -> None:
+    x = _ar_process(20_000, 4, seed=1)
+    w = fit_whitening([x[:, :2], x[:, 2:]], order=4)
+    np.testing.assert_allclose(w.ar[:2], AR, atol=0.02)
+    np.testing.assert_allclose(w.ar[2:], 0.0, atol=0.02)
+    np.testing.assert_allclose(w.sigma, [1.0, 0.5], rtol=0.02)
+    np.testing.assert_allclose(w.mean, [2.0, -1.0], atol=0.1)
+    e = w.whiten(_ar_process(20_000, 2, seed=2))[10:]  # other seeds than the fit's
+    np.testing.assert_allclose(e.std(axis=(0, 1)), 1.0, rtol=0.03)
+    for c in range(2):
+        flat = e[:, 0, c]
+        assert abs(np.corrcoef(flat[1:], flat[:-1])[0, 1]) < 0.03
+    # A steady shift s of the process is a shift s (1 - sum a) / sigma of e.
+    np.testing.assert_allclose(w.gain, (1.0 - AR.sum(axis=0)) / np.array([1.0, 0.5]), rtol=0.1)
+
+
+def test_live_test_equals_the_offline_statistic() -> None:
+    x = _ar_process(3_000, 1, seed=3)
+    w = fit_whitening([x], order=3)
+    shifts = (0.2, 1.0)
+    x[1_500:] += [8.0, 2.0]  # a step (0.8 and 0.4 whitened): the statistic grows, so the bank
+    # is compared away from zero
+    offline = cusum_statistic(w.whiten(x), shift_table(w, shifts))[:, 0]
+    test = SequentialTest(w, shifts)
+    live = np.array([test.step(x[k, 0]) for k in range(x.shape[0])])
+    np.testing.assert_allclose(live, offline, rtol=1e-12, atol=1e-12)
+    assert offline[-1].min() > 50.0
+
+
+def test_the_bank_is_the_largest_of_its_two_sided_cusums() -> None:
+    rng = np.random.default_rng(4)
+    e = rng.standard_normal((500, 3, 2)) + np.linspace(-1.0, 1.0, 500)[:, None, None]
+    theta = np.array([[0.5, 0.25], [2.0, 1.0]])
+    singles = []
+    for b in range(2):
+        for sign in (1.0, -1.0):
+            g = np.zeros((3, 2))
+            trace = np.empty(e.shape)
+            for k in range(e.shape[0]):  # Page's recursion, written out
+                g = np.maximum(0.0, g + sign * theta[b] * e[k] - theta[b] ** 2 / 2.0)
+                trace[k] = g
+            singles.append(trace)
+    np.testing.assert_allclose(cusum_statistic(e, theta), np.max(singles, axis=0), atol=1e-12)
+
+
+def test_reset_forgets_one_component_only() -> None:
+    w = Whitening(np.zeros(2), np.array([[0.5, 0.5]]), np.ones(2))
+    test = SequentialTest(w, (1.0,))
+    for _ in range(20):
+        g = test.step(np.array([3.0, 3.0]))
+    assert g.min() > 10.0
+    test.reset(0)
+    g = test.step(np.array([0.0, 0.0]))
+    assert g[0] == 0.0 and g[1] > 10.0
+
+
+def test_lorden_bound_and_the_signature_form_agree_on_a_constant_shift() -> None:
+    gamma = 3 * 3600 / 1e-3
+    assert lorden_delay(0.45, gamma) == pytest.approx(math.log(gamma) / (0.45**2 / 2))
+    constant = np.full(10_000, 0.45)
+    assert signature_delay(constant, gamma) == pytest.approx(lorden_delay(0.45, gamma), abs=1.0)
+    # Past the signature's end its last value holds.
+    assert signature_delay(constant[:10], gamma) == pytest.approx(lorden_delay(0.45, gamma))
+    # A transient at the onset carries information: the bound comes sooner.
+    spiked = constant.copy()
+    spiked[:3] = 4.0
+    assert signature_delay(spiked, gamma) < lorden_delay(0.45, gamma) / 2
+    assert signature_delay(np.zeros(5), gamma) == math.inf
+
+
+def test_step_signature_settles_at_the_whitening_gain(
+    system: SystemConfig, designs: dict[int, FilterDesign]
+) -> None:
+    """The deployed filter's steady fault gain is 1: a unit step ends up a shift of the
+    whitened residual by the whitening's gain. The whitening here is made up (its order and
+    scale are what matter), not fitted."""
+    m = len(system.agent_ids)
+    w = Whitening(np.zeros(m), np.array([[1.2] * m, [-0.3] * m]), np.full(m, 0.01))
+    for c, j in enumerate(system.agent_ids):
+        plant = discretize(system.models[j], system.frame_period)
+        theta = step_signature(designs[j], plant, w, c, 4_000)
+        assert theta[0] == 0.0  # the position moves one cycle after the fault
+        assert theta[-1] == pytest.approx(w.gain[c], rel=0.02)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: CusumSettings(order=0), r"cusum\.order: expected an integer 1\.\.64, got 0"),
+        (lambda: CusumSettings(shifts=()), r"cusum\.shifts: expected residual shifts > 0"),
+        (lambda: CusumSettings(shifts=(0.1, -1.0)), r"got \[0\.1, -1\.0\]"),
+        (
+            lambda: Whitening(np.zeros(2), np.zeros((3, 1)), np.ones(2)),
+            r"expected mean \(m,\), ar \(order, m\) and sigma \(m,\), got \(2,\), \(3, 1\)",
+        ),
+        (lambda: Whitening(np.zeros(1), np.zeros((1, 1)), np.zeros(1)), "sigma > 0"),
+        (lambda: fit_whitening([], 2), "at least one batch"),
+        (lambda: fit_whitening([np.zeros((3, 1, 1))], 2), r"cycles > 4"),
+        (lambda: fit_whitening([np.full((50, 1, 1), np.nan)], 2), "finite"),
+        (lambda: lorden_delay(0.0, 100.0), "expected a shift > 0"),
+        (lambda: signature_delay(np.ones(3), 1.0), "mean time to false alarm > 1 cycle"),
+    ],
+)
+def test_bad_settings_are_refused_with_what_was_seen(make: object, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        make()  # type: ignore[operator]
