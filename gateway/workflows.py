@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Protocol
 from gateway.bus.codec import FrameCodec
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import CusumSettings
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import PaperParameters, SystemConfig
 from gateway.runtime.rig import scenario_signals
@@ -187,9 +188,11 @@ def calibrate_to(
     warmup: float = 1.0,
     margin: float = 0.25,
     persistence: str = "3/5",
+    cusum: CusumSettings | None = None,
     reporter: Reporter = SILENT,
 ) -> Thresholds:
-    """Fault-free Monte Carlo runs, thresholds (41), written to ``path`` (``hil-fdi calibrate``)."""
+    """Fault-free Monte Carlo runs, thresholds (41) and with ``cusum`` the sequential test,
+    written to ``path`` (``hil-fdi calibrate``)."""
     seeds = list(range(seed_base, seed_base + runs))
     result = run_simulation(
         system,
@@ -206,6 +209,7 @@ def calibrate_to(
         margin=margin,
         persistence=parse_persistence(persistence),
         model_hash=system.model_hash,
+        cusum=cusum,
     )
     save_thresholds(path, thresholds)
     return thresholds

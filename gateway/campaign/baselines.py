@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence, alarms, exceedances
 from gateway.fdi.filter import ResidualFilter
-from gateway.fdi.sequential import CusumSettings, Whitening, cusum_statistic, shift_table
+from gateway.fdi.sequential import CusumSettings, Whitening, statistic_after
 from gateway.fdi.thresholds import band
 from gateway.model.agents import FloatArray
 from gateway.model.lti import balancing_scale, discretize
@@ -240,10 +240,8 @@ class KalmanInnovation:
 @dataclass(frozen=True, slots=True)
 class SequentialDetector:
     """The bank of CUSUMs on the deployed filter's residual (own-gateway component of each
-    agent), whitened by ``whitening`` (fitted on fault-free runs of the same filter). The
-    statistic is 0 during the ``warmup_cycles`` and starts from 0 after them: the filter's
-    start-up transient is no evidence, and a CUSUM that had taken it would take long to
-    forget it."""
+    agent), whitened by ``whitening`` (fitted on fault-free runs of the same filter), from the
+    end of the ``warmup_cycles`` (:func:`gateway.fdi.sequential.statistic_after`)."""
 
     designs: Mapping[int, FilterDesign]
     whitening: Whitening
@@ -257,11 +255,7 @@ class SequentialDetector:
 
     def statistic(self, r: FloatArray) -> FloatArray:
         """The statistic of the deployed residuals ``r`` ``(cycles, runs, agents)``."""
-        e = self.whitening.whiten(r)
-        out = np.zeros(r.shape)
-        w = self.warmup_cycles
-        out[w:] = cusum_statistic(e[w:], shift_table(self.whitening, self.settings.shifts))
-        return out
+        return statistic_after(self.whitening, self.settings.shifts, r, self.warmup_cycles)
 
 
 # --- thresholds and alarms, the same for every method -------------------------------------------

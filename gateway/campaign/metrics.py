@@ -158,38 +158,48 @@ def smallest_detected(rates: Mapping[float, float], level: float = 0.95) -> floa
 
 def lorden_bounds(
     gain: Mapping[int, float],
-    signature: Mapping[int, FloatArray],
-    sizes: Sequence[float],
+    step_sizes: Sequence[float],
+    signatures: Mapping[str, Mapping[str, Mapping[int, FloatArray]]],
     target_per_hour: float,
     frame_period: float,
 ) -> dict[str, Any]:
-    """Two lower bounds on the mean delay, in seconds, per step size and agent, for a test held
-    to ``target_per_hour`` false alarms per hour over all agents (so each agent's mean time to
-    a false alarm is ``len(gain) / target`` hours):
+    """Lower bounds on the mean delay, in seconds, per agent, for a test held to
+    ``target_per_hour`` false alarms per hour over all agents (so each agent's mean time to a
+    false alarm is ``len(gain) / target`` hours):
 
-    * ``steady``: Lorden's, for a change of the whitened mean by the step's steady shift,
-      ``gain[j] * size`` (:attr:`gateway.fdi.sequential.Whitening.gain`; the deployed filter's
-      steady fault gain is 1), what a test for a change of unknown size is measured against;
-    * ``signature``: the same bound for the step's actual whitened signature,
-      ``signature[j] * size`` per cycle after the onset
-      (:func:`gateway.fdi.sequential.step_signature`): the filter's transient at the onset
-      carries information a test matched to it could use.
+    * ``steady[size][agent]``, for each step size: Lorden's, for a change of the whitened mean
+      by the step's steady shift ``gain[j] * size``
+      (:attr:`gateway.fdi.sequential.Whitening.gain`; the deployed filter's steady fault gain
+      is 1): what a test for a change of unknown size is measured against;
+    * ``signature[kind][size][agent]``: the same information count for the fault's actual
+      whitened signature ``signatures[kind][size][j]``
+      (:func:`gateway.fdi.sequential.fault_signature`): the filter's transient at a step's
+      onset carries information a test matched to it could use, and an oscillation has no
+      steady shift at all. ``None`` when the information does not reach the bound within the
+      signature (the fault window).
 
-    Sizes and agents are keyed as the summary keys them."""
+    Sizes are keyed as the summary keys them (``repr``), agents as strings."""
     if not (target_per_hour > 0 and math.isfinite(target_per_hour)):
         raise ConfigError(f"Lorden bound: expected a target > 0 per hour, got {target_per_hour!r}")
     arl = len(gain) * 3600.0 / target_per_hour / frame_period
     agents = sorted(gain)
+
+    def seconds(cycles: float) -> float | None:
+        return None if math.isinf(cycles) else cycles * frame_period
+
     return {
         "arl_cycles": arl,
         "frame_period": frame_period,
         "gain": {str(j): gain[j] for j in agents},
         "steady": {
             repr(s): {str(j): lorden_delay(abs(gain[j]) * s, arl) * frame_period for j in agents}
-            for s in sizes
+            for s in step_sizes
         },
         "signature": {
-            repr(s): {str(j): signature_delay(signature[j] * s, arl) * frame_period for j in agents}
-            for s in sizes
+            kind: {
+                size: {str(j): seconds(signature_delay(theta, arl)) for j, theta in by.items()}
+                for size, by in sizes.items()
+            }
+            for kind, sizes in signatures.items()
         },
     }

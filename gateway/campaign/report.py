@@ -172,24 +172,35 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
 
 
 def _lorden_ratios(summary: Mapping[str, Any], lorden: Mapping[str, Any]) -> dict[str, Any]:
-    """Per bound, method, step size and agent: the method's mean delay over the bound (None:
-    never detected)."""
-    out: dict[str, Any] = {}
-    for which in ("steady", "signature"):
-        out[which] = {}
-        for m, ms in summary["methods"].items():
-            sizes = ms["kinds"].get("step", {}).get("sizes", {})
-            out[which][m] = {
-                size: {
-                    j: None
-                    if (cell := sizes.get(size, {}).get("agents", {}).get(j)) is None
-                    or cell["mean_delay"] is None
-                    else cell["mean_delay"] / bound
-                    for j, bound in by_agent.items()
-                }
-                for size, by_agent in lorden[which].items()
+    """Each method's mean delay over each bound (None: never detected, or no bound):
+    ``steady[method][size][agent]`` (steps) and ``signature[method][kind][size][agent]``."""
+
+    def ratio(cell: Mapping[str, Any] | None, bound: float | None) -> float | None:
+        if cell is None or cell["mean_delay"] is None or bound is None:
+            return None
+        return float(cell["mean_delay"]) / bound
+
+    def cell(ms: Mapping[str, Any], kind: str, size: str, j: str) -> Mapping[str, Any] | None:
+        found: Mapping[str, Any] | None = (
+            ms["kinds"].get(kind, {}).get("sizes", {}).get(size, {}).get("agents", {}).get(j)
+        )
+        return found
+
+    steady: dict[str, Any] = {}
+    signature: dict[str, Any] = {}
+    for m, ms in summary["methods"].items():
+        steady[m] = {
+            size: {j: ratio(cell(ms, "step", size, j), b) for j, b in by_agent.items()}
+            for size, by_agent in lorden["steady"].items()
+        }
+        signature[m] = {
+            kind: {
+                size: {j: ratio(cell(ms, kind, size, j), b) for j, b in by_agent.items()}
+                for size, by_agent in sizes.items()
             }
-    return out
+            for kind, sizes in lorden["signature"].items()
+        }
+    return {"steady": steady, "signature": signature}
 
 
 # --- Markdown -----------------------------------------------------------------------------------
@@ -447,13 +458,13 @@ def markdown(
 
 
 def lorden_section(summary: Mapping[str, Any]) -> list[str]:
-    """Each method's mean delay on the step faults against the two lower bounds."""
+    """Each method's mean delay on the faults linear in their size against the bounds."""
     lorden = summary.get("lorden")
     if lorden is None:
         return []
     hours = lorden["arl_cycles"] * lorden["frame_period"] / 3600.0
     parts = [
-        "## Delay against Lorden's bound (step faults)",
+        "## Delay against Lorden's bound",
         "",
         "No test whose mean time to a false alarm is at least γ cycles can detect a shift θ of"
         " a white Gaussian residual with a mean delay below ln(γ) / (θ² / 2) cycles (Lorden"
@@ -462,28 +473,32 @@ def lorden_section(summary: Mapping[str, Any]) -> list[str]:
         " deployed one, whitened with its own noise model fitted on fault-free runs"
         " (`gateway/fdi/sequential.py`). Two bounds:",
         "",
-        "- *steady*: θ = the step's steady shift of the whitened residual, its size times the"
-        " whitened gain ("
+        "- *steady* (steps only): θ = the step's steady shift of the whitened residual, its"
+        " size times the whitened gain ("
         + ", ".join(f"agent {j}: {g:.4g}" for j, g in lorden["gain"].items())
         + " per unit of residual): the bound for a change of the mean, what a test for a change"
         " of unknown size (the CUSUM bank) is measured against;",
-        "- *signature*: the same information count, ln(γ) = Σ θ_k² / 2, for the step's actual"
-        " whitened signature θ_k, k cycles after the onset (the plant and filter driven by"
-        " the fault alone). Where the filter's transient at the onset is large against the"
-        " noise at those frequencies, a test matched to that transient could be far faster"
-        " than the steady bound; it would be a test for this fault shape only, and it leans"
-        " on the model's fastest dynamics.",
+        "- *signature*: the same count, ln(γ) = Σ θ_k² / 2, for the fault's actual whitened"
+        " signature θ_k, k cycles after the onset (the plant and the filter driven by the"
+        " fault alone), for the kinds linear in their size (a loss of effectiveness and a jam"
+        " depend on the commands: no bound here). `> window` when the information does not"
+        " reach ln(γ) within the fault window. Where the filter's transient at a step's onset"
+        " is large against the noise at those frequencies, a test matched to that transient"
+        " could be far faster than the steady bound; it would be a test for that fault"
+        " shape, leaning on the model's fastest dynamics.",
         "",
         "A ratio is a method's mean delay over its detected runs divided by the bound (1 is"
-        " the bound; below 1 against *steady* means the method profited from the onset"
-        " transient). The bounds are the deployed residual's; the other methods' residuals"
-        " carry other noise, so for them a ratio says how far they are from what the deployed"
-        " residual allows.",
+        " the bound; it is asymptotic, and a mean over few runs, so a ratio a little under 1"
+        " is within its error; well under 1 against *steady* means the method profited from"
+        " the onset transient). The bounds are the deployed residual's; the other methods'"
+        " residuals carry other noise, so for them a ratio says how far they are from what"
+        " the deployed residual allows.",
         "",
     ]
     headers = [
         "method",
-        "step size",
+        "fault",
+        "size",
         "agent",
         "steady bound s",
         "signature bound s",
@@ -492,30 +507,38 @@ def lorden_section(summary: Mapping[str, Any]) -> list[str]:
         "ratio to signature",
         "detected",
     ]
+
+    def bound_text(v: float | None) -> str:
+        return "> window" if v is None else f"{v:.4f}"
+
+    def ratio_text(v: float | None) -> str:
+        return "-" if v is None else f"{v:.3g}"
+
     rows = []
     ratios = lorden["ratios"]
     for m, ms in summary["methods"].items():
-        sizes = ms["kinds"].get("step", {}).get("sizes", {})
-        for size, by_agent in lorden["steady"].items():
-            for j, bound in by_agent.items():
-                cell = sizes.get(size, {}).get("agents", {}).get(j)
-                if cell is None:
-                    continue
-                steady = ratios["steady"][m][size][j]
-                matched = ratios["signature"][m][size][j]
-                rows.append(
-                    [
-                        m,
-                        f"{float(size):g}",
-                        j,
-                        f"{bound:.4f}",
-                        f"{lorden['signature'][size][j]:.4f}",
-                        _sec(cell["mean_delay"]),
-                        "-" if steady is None else f"{steady:.2f}",
-                        "-" if matched is None else f"{matched:.3g}",
-                        _pct(cell["detection_rate"]),
-                    ]
-                )
+        for kind, sizes in lorden["signature"].items():
+            for size, by_agent in sizes.items():
+                for j, matched in by_agent.items():
+                    cell = ms["kinds"].get(kind, {}).get("sizes", {}).get(size, {})
+                    cell = cell.get("agents", {}).get(j)
+                    if cell is None:
+                        continue
+                    steady = lorden["steady"].get(size, {}).get(j) if kind == "step" else None
+                    rows.append(
+                        [
+                            m,
+                            kind,
+                            f"{float(size):g}",
+                            j,
+                            "-" if steady is None else f"{steady:.4f}",
+                            bound_text(matched),
+                            _sec(cell["mean_delay"]),
+                            "-" if kind != "step" else ratio_text(ratios["steady"][m][size][j]),
+                            ratio_text(ratios["signature"][m][kind][size][j]),
+                            _pct(cell["detection_rate"]),
+                        ]
+                    )
     return [*parts, _md_table(headers, rows), ""]
 
 

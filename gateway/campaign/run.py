@@ -40,16 +40,17 @@ from gateway.campaign.spec import (
     Unit,
     calibration_unit,
     check_size,
+    full_scale,
     monitored_agents,
     work_units,
 )
 from gateway.fdi.decision import Persistence
-from gateway.fdi.sequential import CusumSettings, Whitening, fit_whitening, step_signature
+from gateway.fdi.sequential import CusumSettings, Whitening, fault_signature, fit_whitening
 from gateway.fdi.thresholds import design_fingerprint
 from gateway.model.agents import FloatArray, stable_hash
 from gateway.model.lti import discretize
 from gateway.model.system import PaperParameters, SystemConfig
-from gateway.sim.scenario import generate
+from gateway.sim.scenario import FaultSpec, generate
 from gateway.sim.simulate import simulate
 from gateway.store.artifacts import (
     load_designs,
@@ -258,7 +259,7 @@ class CampaignRun:
     reused: int = 0
     complete: bool = True
     whitening: Whitening | None = None  # the cusum method's, when it ran
-    lorden: dict[str, Any] | None = None  # metrics.lorden_bounds for the step faults
+    lorden: dict[str, Any] | None = None  # metrics.lorden_bounds (target rule and cusum)
 
 
 WHITENING_RUNS = BATCH_RUNS  # the first calibration seeds, fault-free: the whitening's fit
@@ -305,6 +306,48 @@ def _whitening(
     payload = {"key": key, "mean": w.mean.tolist(), "ar": w.ar.tolist(), "sigma": w.sigma.tolist()}
     write_json(path, payload)
     return w
+
+
+LINEAR_KINDS = ("step", "ramp", "oscillation", "sensor_bias")
+"""Fault kinds linear in their size, whose whitened signature the plant and filter alone give
+(a loss of effectiveness and a jam depend on the commands)."""
+
+
+def _signatures(
+    campaign: Campaign,
+    system: SystemConfig,
+    discrete: Mapping[int, FilterDesign],
+    whitening: Whitening,
+) -> dict[str, dict[str, dict[int, FloatArray]]]:
+    """``[kind][size][agent]``: each linear fault's whitened signature on its agent's own
+    deployed residual over the fault window, at each size of the campaign (a sensor bias's
+    size is a fraction of full scale, as in the runs)."""
+    fault_end = campaign.fault_end()
+    end = campaign.duration if fault_end is None else min(fault_end, campaign.duration)
+    cycles = round((end - campaign.onset) / system.frame_period)
+    t = np.arange(cycles, dtype=np.float64) * system.frame_period
+    out: dict[str, dict[str, dict[int, FloatArray]]] = {}
+    for family in campaign.faults:
+        if family.kind not in LINEAR_KINDS:
+            continue
+        for c, j in enumerate(system.agent_ids):
+            unit = FaultSpec(
+                agent=j,
+                kind=family.kind,
+                onset=0.0,
+                size=1.0,
+                ramp_time=family.ramp_time,
+                frequency_hz=family.frequency_hz,
+            )
+            plant = discretize(system.models[j], system.frame_period)
+            theta = fault_signature(
+                discrete[j], plant, whitening, c, unit.signal(t), unit.sensor_offset(t)
+            )
+            scale = full_scale(system, j) if family.kind == "sensor_bias" else 1.0
+            for size in family.sizes:
+                by_agent = out.setdefault(family.kind, {}).setdefault(repr(size), {})
+                by_agent[j] = theta * (size * scale)
+    return out
 
 
 def _designs(
@@ -439,20 +482,13 @@ def run_campaign(
         work_units(campaign, system), ctx, executor, unit_dir, show, left
     )
     lorden = None
-    step_sizes = [s for f in campaign.faults if f.kind == "step" for s in f.sizes]
-    if whitening is not None and campaign.false_alarm_target is not None and step_sizes:
+    if whitening is not None and campaign.false_alarm_target is not None:
         gain = dict(zip(system.agent_ids, whitening.gain.tolist(), strict=True))
-        window = round((campaign.duration - campaign.onset) / system.frame_period)
-        signature = {
-            j: step_signature(
-                discrete[j], discretize(system.models[j], system.frame_period), whitening, c, window
-            )
-            for c, j in enumerate(system.agent_ids)
-        }
+        steps = sorted({s for f in campaign.faults if f.kind == "step" for s in f.sizes})
         lorden = lorden_bounds(
             gain,
-            signature,
-            sorted(set(step_sizes)),
+            steps,
+            _signatures(campaign, system, discrete, whitening),
             campaign.false_alarm_target,
             system.frame_period,
         )

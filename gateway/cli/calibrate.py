@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gateway.cli._options import add_config_argument, int_in, number_in
 from gateway.cli._output import REPORTER, table
+from gateway.fdi.sequential import DEFAULT_ORDER, DEFAULT_SHIFTS, MAX_ORDER, CusumSettings
 from gateway.sim.scenario import MAX_DURATION
 from gateway.store.artifacts import output_file
 from gateway.store.config import load_scenario, load_system
@@ -41,25 +43,56 @@ def _do_calibrate(args: argparse.Namespace) -> int:
         warmup=args.warmup,
         margin=args.margin,
         persistence=args.persistence,
+        cusum=_cusum_settings(args),
         reporter=REPORTER,
     )
     elapsed = time.perf_counter() - started
     rows = [
         [i, j, g.observed_inf[q], g.observed_sup[q], g.lower[q], g.upper[q]]
+        + ([] if g.cusum is None else [g.cusum.observed_sup[q], g.cusum.limit[q]])
         for i, g in sorted(thresholds.gateways.items())
         for q, j in enumerate(g.members)
     ]
-    print(table(["gateway", "agent", "inf r", "sup r", "lower", "upper"], rows))
+    headers = ["gateway", "agent", "inf r", "sup r", "lower", "upper"]
+    if args.decision == "cusum":
+        headers += ["sup CUSUM", "CUSUM limit"]
+    print(table(headers, rows))
     simulated = args.runs * args.duration
+    decision = "Decision: the residual against its band."
+    if args.decision == "cusum":
+        decision = (
+            f"Decision: the CUSUM bank (whitening order {args.cusum_order}, shifts"
+            f" {', '.join(f'{v:g}' for v in args.cusum_shifts)}), its limit the sup widened by"
+            " the margin."
+        )
     print(
         f"\n{args.runs} fault-free runs of {args.duration:g} s"
         f" (seeds {thresholds.seeds[0]}..{thresholds.seeds[-1]}),"
         f" warm-up {args.warmup:g} s, margin {args.margin:.0%} of the half-band,"
         f" persistence {thresholds.persistence.k} of {thresholds.persistence.n} cycles."
+        f"\n{decision}"
         f"\n{simulated:g} s simulated in {elapsed:.1f} s ({simulated / elapsed:.0f}x real time)."
         f"\nthresholds written to {args.out}"
     )
     return 0
+
+
+def _cusum_settings(args: argparse.Namespace) -> CusumSettings | None:
+    if args.decision != "cusum":
+        return None
+    return CusumSettings(order=args.cusum_order, shifts=tuple(args.cusum_shifts))
+
+
+def _shifts(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(
+            f"expected residual shifts > 0 separated by commas (e.g. 0.01,0.03,0.1), got {text!r}"
+        )
+    return values
 
 
 def add_subparser(subparsers: Subparsers) -> None:
@@ -111,6 +144,29 @@ def add_subparser(subparsers: Subparsers) -> None:
         "--persistence",
         default="3/5",
         help="K/N: alarm when K of the last N cycles exceed (default 3/5)",
+    )
+    p.add_argument(
+        "--decision",
+        choices=("bands", "cusum"),
+        default="bands",
+        help="how the gateways decide: 'bands', the residual against its band (default), or"
+        " 'cusum', the sequential test: the residual whitened by an autoregressive fit on these"
+        " runs, into a bank of two-sided CUSUMs, whose statistic is judged against its sup"
+        " widened by --margin (docs/decision.md)",
+    )
+    p.add_argument(
+        "--cusum-order",
+        type=int_in(1, MAX_ORDER),
+        default=DEFAULT_ORDER,
+        help=f"autoregressive order of the whitening (default {DEFAULT_ORDER})",
+    )
+    p.add_argument(
+        "--cusum-shifts",
+        type=_shifts,
+        default=list(DEFAULT_SHIFTS),
+        help="residual shifts the CUSUMs are tuned for, comma-separated (default "
+        + ",".join(f"{v:g}" for v in DEFAULT_SHIFTS)
+        + ")",
     )
     p.add_argument(
         "--out",

@@ -248,6 +248,7 @@ def _do_demo(args: argparse.Namespace) -> int:
     thresholds = ensure_thresholds(
         system, designs, args.thresholds or DEFAULT_THRESHOLDS, load_scenario(), REPORTER
     )
+    REPORTER.note(f"decision: {thresholds.decision()}")
     out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-demo")
     output_dir(out_dir, "output directory (--out-dir)")
     recording_id = f"hil-fdi-{uuid.uuid4()}"

@@ -57,6 +57,7 @@ def _make_gateways(
 ) -> list[GatewayNode]:
     designs = load_designs(args.design or DEFAULT_DESIGN, system)
     thresholds = load_thresholds(args.thresholds or DEFAULT_THRESHOLDS, system, designs)
+    print(f"gateway: decision: {thresholds.decision()}", file=sys.stderr)
     agents: list[int] = args.agent
     if any(a not in designs for a in agents) or len(set(agents)) != len(agents):
         raise ConfigError(f"--agent: expected distinct agents of {sorted(designs)}, got {agents}")

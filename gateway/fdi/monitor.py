@@ -1,11 +1,13 @@
 """The gateway's decision core, sans I/O: frames in (already decoded), verdicts out.
 
 ``GatewayMonitor`` aligns the frames of one cycle by their cycle counter, forms ``z_i``, steps
-the residual filter, evaluates the thresholds with persistence and decides, per monitored
-agent, one of ``OK``, ``FAULT``, ``COMM_LOST``, ``NOT_READY`` or ``DATA_INVALID``. ``FAULT``
-is the confirmed state (:class:`gateway.fdi.decision.FaultConfirmation`: held until the fault
-has healed); the per-cycle decision is the report's ``test_failed``. It never imports
-``can``, ``cantools`` or ``rerun``: the same object runs live, in replay and in tests.
+the residual filter, evaluates the thresholds with persistence (or, when the thresholds carry
+one, the sequential test of :mod:`gateway.fdi.sequential`: its statistic against its limit,
+with the same persistence) and decides, per monitored agent, one of ``OK``, ``FAULT``,
+``COMM_LOST``, ``NOT_READY`` or ``DATA_INVALID``. ``FAULT`` is the confirmed state
+(:class:`gateway.fdi.decision.FaultConfirmation`: held until the fault has healed); the
+per-cycle decision is the report's ``test_failed``. It never imports ``can``, ``cantools`` or
+``rerun``: the same object runs live, in replay and in tests.
 
 Timing is by the loop's SYNC (the FCC command): the position frame of cycle ``k`` must arrive
 before the command of cycle ``k + deadline_cycles`` and, when ``deadline_seconds`` is set,
@@ -19,9 +21,10 @@ blocks are ``NOT_READY`` for as many cycles as the bound of their coasted error 
 join mid-run. While a block waits after coasted cycles (its frames lost or bad while the SYNCs
 came) it is judged on its thresholds widened by what the bound exceeds the headroom by
 (:meth:`gateway.fdi.recovery.Recovery.widening`): beyond them, with the persistence, it is
-``FAULT``; within them it stays ``NOT_READY``. A source is needed by a block when it is the
-block's agent, the gateway's own agent (every ``z_ij = y_i - y_j`` needs ``y_i``) or the
-command (which is the cycle itself).
+``FAULT``; within them it stays ``NOT_READY`` (the sequential test judges no block that is
+``NOT_READY``: its statistic starts from 0 once the block is ready). A source is needed by a
+block when it is the block's agent, the gateway's own agent (every ``z_ij = y_i - y_j`` needs
+``y_i``) or the command (which is the cycle itself).
 
 The cycle counter on the bus has 12 bits: a gateway that receives nothing for 4,096 cycles or
 more (its receive buffer overflowed, it was stopped) cannot tell from the counter how often it
@@ -43,6 +46,7 @@ from gateway.errors import ConfigError
 from gateway.fdi.decision import AlarmLatch, FaultConfirmation, Persistence
 from gateway.fdi.filter import ResidualFilter
 from gateway.fdi.recovery import Recovery
+from gateway.fdi.sequential import SequentialTest
 from gateway.fdi.thresholds import GatewayThresholds, design_fingerprint
 from gateway.model.agents import FloatArray
 from gateway.synthesis.design import FilterDesign
@@ -185,6 +189,10 @@ class GatewayMonitor:
         self._upper = thresholds.upper.tolist()  # Python floats: cheaper for 3 comparisons
         self._lower = thresholds.lower.tolist()
         self.latch = AlarmLatch(len(self.members), persistence)
+        # The sequential test, when the thresholds carry one: it judges instead of the bands.
+        cusum = thresholds.cusum
+        self.sequential = None if cusum is None else SequentialTest(cusum.whitening, cusum.shifts)
+        self._limit = [] if cusum is None else cusum.limit.tolist()
         m = len(self.members)
         self._z_map = np.zeros((m, m))
         self._z_map[:, 0] = 1.0
@@ -478,8 +486,12 @@ class GatewayMonitor:
         r = self.filter.step(z[None, :], u)[0]
         self._history[cycle] = _Step(x, positions, u, frozenset(), self._all_available)
         self._history.pop(cycle - LATE_HISTORY, None)
-        bands = zip(r.tolist(), self._upper, self._lower, strict=True)
-        exceeded = [v > up or v < lo for v, up, lo in bands]
+        if self.sequential is None:
+            bands = zip(r.tolist(), self._upper, self._lower, strict=True)
+            exceeded = [v > up or v < lo for v, up, lo in bands]
+        else:
+            g = self.sequential.step(r)
+            exceeded = [v > h for v, h in zip(g.tolist(), self._limit, strict=True)]
         if any(exceeded) or self.latch.raised:
             exceed = np.array(exceeded)
             alarm = self.latch.step(exceed)
@@ -574,13 +586,16 @@ class GatewayMonitor:
             if not self.recovery.ready(q):
                 states.append(AgentState.NOT_READY)
                 widen = self.recovery.widening(q)
-                if widen < math.inf:
+                if widen < math.inf and self.sequential is None:
                     widened[q] = True
                     exceed[q] = bool(r[q] > self.upper[q] + widen or r[q] < self.lower[q] - widen)
                 continue
             exceed[q] = bool(r[q] > self.upper[q] or r[q] < self.lower[q])
             states.append(AgentState.OK)
         evaluated = np.array([s is AgentState.OK for s in states])
+        if self.sequential is not None:  # judged on its statistic, evaluated components only
+            g = self.sequential.step(r, evaluated)
+            exceed = evaluated & (g > np.asarray(self._limit))
         judged = evaluated | widened
         alarm = self.latch.step(exceed & judged)
         if u is not None:

@@ -39,6 +39,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gateway.errors import ConfigError
 from gateway.fdi.filter import ResidualFilter
@@ -185,33 +186,66 @@ def cusum_statistic(e: FloatArray, theta: FloatArray) -> FloatArray:
     return out
 
 
+def statistic_after(
+    whitening: Whitening, shifts: Sequence[float], r: FloatArray, start: int
+) -> FloatArray:
+    """The bank's statistic on residuals ``r`` ``(cycles, runs, m)`` from cycle ``start`` on
+    (0 before): the whitening reads every cycle, the CUSUMs start from 0 at ``start``. A
+    filter's start-up transient is no evidence, and a CUSUM that had taken it in would take
+    long to forget it."""
+    e = whitening.whiten(r)
+    out = np.zeros(r.shape)
+    out[start:] = cusum_statistic(e[start:], shift_table(whitening, shifts))
+    return out
+
+
 class SequentialTest:
     """:meth:`Whitening.whiten` and :func:`cusum_statistic` one cycle at a time for the ``m``
-    components of one gateway: ``step(r)`` returns the statistic of this cycle."""
+    components of one gateway: ``step(r)`` returns the statistic of this cycle, the same
+    values as :func:`statistic_after` on the same residuals.
+
+    A component that is not ``judged`` this cycle (its source lost, or not ready) keeps its
+    statistic at 0 while its residual still feeds the whitening, so that judging resumes on
+    an up-to-date history. A non-finite residual (no measurement) is no history: the
+    component's statistic then stays 0 until ``order`` finite residuals have come in again.
+    """
 
     def __init__(self, whitening: Whitening, shifts: Sequence[float]) -> None:
         self.whitening = whitening
         self._theta = shift_table(whitening, shifts)
         m = whitening.components
         self._history = np.zeros((whitening.order, m))  # centred residuals, newest first
+        self._fresh = np.full(m, whitening.order)  # finite residuals in the history
         self._g = np.zeros((2, self._theta.shape[0], m))
         self._signed = self._theta[None] * np.array([1.0, -1.0])[:, None, None]
         self._drift = self._theta[None] ** 2 / 2.0
 
     def reset(self, component: int) -> None:
-        """Forget a component's history and evidence (after its source came back)."""
+        """Forget a component's history and evidence (its statistic is 0 until ``order``
+        residuals have come in)."""
         self._history[:, component] = 0.0
+        self._fresh[component] = 0
         self._g[:, :, component] = 0.0
 
-    def step(self, r: FloatArray) -> FloatArray:
+    def step(self, r: FloatArray, judged: NDArray[np.bool_] | None = None) -> FloatArray:
         w = self.whitening
         x = r - w.mean
+        finite = np.isfinite(x)
+        if not finite.all():
+            x = np.where(finite, x, 0.0)
+            self._fresh = np.where(finite, self._fresh, -1)
         e = (x - np.einsum("im,im->m", w.ar, self._history)) / w.sigma
         self._history[1:] = self._history[:-1]
         self._history[0] = x
         g = self._g
         g += self._signed * e - self._drift
         np.maximum(g, 0.0, out=g)
+        ready = self._fresh >= w.order
+        if not ready.all():
+            self._fresh = np.minimum(self._fresh + 1, w.order)
+            g[:, :, ~ready] = 0.0
+        if judged is not None:
+            g[:, :, ~judged] = 0.0
         return np.asarray(g.max(axis=(0, 1)))
 
 
@@ -232,8 +266,8 @@ def signature_delay(theta: FloatArray, arl_cycles: float) -> float:
     """Lorden's bound for a change whose whitened signature varies: ``theta[k]`` is the shift
     of ``e`` ``k`` cycles after the change. The information accumulates as
     ``sum theta[k]² / 2`` and no test detects before it reaches ``ln(gamma)`` (for a constant
-    ``theta`` this is :func:`lorden_delay`); past the end of ``theta`` its last value holds.
-    In cycles, interpolated within the cycle that crosses."""
+    ``theta`` this is :func:`lorden_delay`). In cycles, interpolated within the cycle that
+    crosses; ``inf`` when the signature ends first (the fault is over, or the run)."""
     if theta.ndim != 1 or theta.size == 0 or not np.all(np.isfinite(theta)):
         raise ConfigError(f"Lorden bound: expected a finite signature, got shape {theta.shape}")
     if not arl_cycles > 1:
@@ -243,34 +277,43 @@ def signature_delay(theta: FloatArray, arl_cycles: float) -> float:
     need = math.log(arl_cycles)
     info = np.cumsum(theta**2 / 2.0)
     k = int(np.searchsorted(info, need))
-    if k < info.size:
-        before = float(info[k - 1]) if k > 0 else 0.0
-        return k + (need - before) / float(info[k] - before)
-    last = float(theta[-1]) ** 2 / 2.0
-    if last <= 0.0:
+    if k >= info.size:
         return math.inf
-    return info.size + (need - float(info[-1])) / last
+    before = float(info[k - 1]) if k > 0 else 0.0
+    return k + (need - before) / float(info[k] - before)
 
 
-def step_signature(
-    design: FilterDesign, plant: DiscreteAgent, whitening: Whitening, component: int, cycles: int
+def fault_signature(
+    design: FilterDesign,
+    plant: DiscreteAgent,
+    whitening: Whitening,
+    component: int,
+    fault: FloatArray,
+    sensor: FloatArray,
 ) -> FloatArray:
-    """The whitened shift ``theta[k]`` of a unit step fault of ``plant``'s agent on gateway
-    ``design``'s residual component ``component`` (the agent's own), ``k`` cycles after the
-    onset: the plant driven by the fault alone through ``B_f`` (no command, disturbance or
-    quantisation: the signature is linear in the fault), the other agents at rest, the filter
-    and the whitening fed the deviation it makes."""
+    """The whitened shift ``theta[k]`` that a fault of ``plant``'s agent makes on gateway
+    ``design``'s residual component ``component`` (the agent's own), ``k`` cycles after its
+    onset: ``fault[k]`` the additive fault on the command (through ``B_f``), ``sensor[k]``
+    the offset of the measured position. The plant is driven by the fault alone (no command,
+    disturbance or quantisation: what a fault linear in its size adds to the residual), the
+    other agents at rest, the filter and the whitening fed the deviation it makes."""
+    if fault.shape != sensor.shape or fault.ndim != 1:
+        raise ConfigError(
+            f"fault signature: expected fault and sensor of one shape (cycles,), got"
+            f" {fault.shape} and {sensor.shape}"
+        )
     q = design.members.index(plant.agent_id)
     z_map = relative_output_map(len(design.members)).T
     filt = ResidualFilter(design, runs=1)
     u = np.zeros((1, len(design.members)))
+    y = np.zeros((1, len(design.members)))
     x = np.zeros(plant.A.shape[0])
-    r = np.empty(cycles)
-    for k in range(cycles):
-        y = np.zeros((1, len(design.members)))
-        y[0, q] = (plant.C @ x).item()
+    b_f = plant.B_f[:, 0]
+    r = np.empty(fault.shape[0])
+    for k in range(fault.shape[0]):
+        y[0, q] = (plant.C @ x).item() + sensor[k]
         r[k] = filt.step(y @ z_map, u)[0, q]
-        x = plant.A @ x + plant.B_f[:, 0]
-    column = np.zeros((cycles, 1, whitening.components))
+        x = plant.A @ x + b_f * fault[k]
+    column = np.zeros((fault.shape[0], 1, whitening.components))
     column[:, 0, component] = r + whitening.mean[component]
     return np.asarray(whitening.whiten(column)[:, 0, component])

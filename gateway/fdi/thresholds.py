@@ -3,6 +3,10 @@
 ``T^u = sup r``, ``T^l = inf r`` over runs with admissible commands and disturbances and no
 fault, after a stated warm-up; the band is then widened by ``margin`` times its half-width on
 each side, because a finite Monte Carlo sample under-estimates the true sup.
+
+A gateway calibrated for the sequential test (:mod:`gateway.fdi.sequential`) also carries its
+whitening, the shifts of its CUSUM bank and the limit of its statistic, set by the same rule
+(:class:`GatewayCusum`): the sup over the runs, widened by ``margin``.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import numpy as np
 
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import Whitening
 from gateway.model.agents import FloatArray, stable_hash
 from gateway.synthesis.design import FilterDesign, frozen
 
@@ -34,6 +39,28 @@ def design_fingerprint(design: FilterDesign) -> str:
 
 
 @dataclass(frozen=True, slots=True)
+class GatewayCusum:
+    """The sequential test of one gateway: its ``whitening`` (one component per monitored
+    agent), the residual ``shifts`` of its CUSUM bank, and per component the ``limit`` its
+    statistic is judged against, ``observed_sup`` widened by the margin."""
+
+    whitening: Whitening
+    shifts: tuple[float, ...]
+    limit: FloatArray
+    observed_sup: FloatArray
+
+    def __post_init__(self) -> None:
+        m = self.whitening.components
+        for name in ("limit", "observed_sup"):
+            value = frozen(getattr(self, name))
+            if value.shape != (m,) or not np.all(np.isfinite(value)):
+                raise ConfigError(f"cusum.{name}: expected {m} finite values, got {value.tolist()}")
+            object.__setattr__(self, name, value)
+        if not np.all(self.limit > 0):
+            raise ConfigError(f"cusum.limit: expected limits > 0, got {self.limit.tolist()}")
+
+
+@dataclass(frozen=True, slots=True)
 class GatewayThresholds:
     """Thresholds of one gateway, one band per monitored agent (``members`` order)."""
 
@@ -44,6 +71,7 @@ class GatewayThresholds:
     observed_sup: FloatArray
     observed_inf: FloatArray
     design_fingerprint: str
+    cusum: GatewayCusum | None = None  # None: judged by its bands alone
 
     def __post_init__(self) -> None:
         m = len(self.members)
@@ -58,6 +86,11 @@ class GatewayThresholds:
             raise ConfigError(
                 f"thresholds.{self.agent_id}: expected upper > lower, got upper"
                 f" {self.upper.tolist()} and lower {self.lower.tolist()}"
+            )
+        if self.cusum is not None and self.cusum.whitening.components != m:
+            raise ConfigError(
+                f"thresholds.{self.agent_id}.cusum: expected a whitening of {m} components,"
+                f" got {self.cusum.whitening.components}"
             )
 
 
@@ -75,6 +108,20 @@ class Thresholds:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "gateways", dict(self.gateways))
+
+    def decision(self) -> str:
+        """How its gateways decide, in words (what a gateway says when it starts)."""
+        k, n = self.persistence.k, self.persistence.n
+        tests = {g.cusum for g in self.gateways.values()}
+        if tests == {None}:
+            return f"each residual against its band, {k} of {n} cycles"
+        shifts = sorted({s for c in tests if c is not None for s in c.shifts})
+        orders = sorted({c.whitening.order for c in tests if c is not None})
+        mixed = "" if None not in tests else " (some gateways: their bands)"
+        return (
+            f"the CUSUM bank on each whitened residual (order {'/'.join(map(str, orders))},"
+            f" shifts {', '.join(f'{v:g}' for v in shifts)}), {k} of {n} cycles{mixed}"
+        )
 
 
 def band(

@@ -12,7 +12,15 @@ import numpy as np
 
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
-from gateway.fdi.thresholds import GatewayThresholds, Thresholds, band, design_fingerprint
+from gateway.fdi.sequential import CusumSettings, fit_whitening, statistic_after
+from gateway.fdi.thresholds import (
+    GatewayCusum,
+    GatewayThresholds,
+    Thresholds,
+    band,
+    design_fingerprint,
+)
+from gateway.model.agents import FloatArray
 from gateway.sim.simulate import SimulationResult
 from gateway.synthesis.design import FilterDesign
 
@@ -25,8 +33,10 @@ def calibrate(
     margin: float,
     persistence: Persistence,
     model_hash: str,
+    cusum: CusumSettings | None = None,
 ) -> Thresholds:
-    """Thresholds from fault-free runs (``result`` must have no fault in it)."""
+    """Thresholds from fault-free runs (``result`` must have no fault in it); with ``cusum``,
+    each gateway's sequential test too (:func:`sequential_calibration`)."""
     if np.any(result.signals.f != 0):
         raise ConfigError("calibrate: expected fault-free runs, got runs with faults")
     if not margin >= 0:
@@ -48,6 +58,7 @@ def calibrate(
             observed_sup=sup,
             observed_inf=inf,
             design_fingerprint=design_fingerprint(designs[i]),
+            cusum=None if cusum is None else sequential_calibration(r, start, margin, cusum),
         )
     return Thresholds(
         gateways=gateways,
@@ -57,4 +68,22 @@ def calibrate(
         seeds=result.signals.seeds,
         duration=float(result.signals.t[-1] + dt),
         model_hash=model_hash,
+    )
+
+
+def sequential_calibration(
+    r: FloatArray, start: int, margin: float, settings: CusumSettings
+) -> GatewayCusum:
+    """One gateway's sequential test from its fault-free residuals ``r`` ``(cycles, runs, m)``:
+    the whitening fitted after the warm-up ``start``, the statistic's sup over the runs from
+    there, and the limit ``(1 + margin) sup`` (the band rule's widening, for a statistic that
+    starts at 0)."""
+    whitening = fit_whitening([r[start:]], settings.order)
+    statistic = statistic_after(whitening, settings.shifts, r, start)
+    sup = statistic[start:].max(axis=(0, 1))
+    return GatewayCusum(
+        whitening=whitening,
+        shifts=settings.shifts,
+        limit=(1.0 + margin) * np.maximum(sup, np.finfo(float).tiny),
+        observed_sup=sup,
     )

@@ -21,8 +21,9 @@ import numpy as np
 
 from gateway.errors import ConfigError, OutputError, SynthesisError
 from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import CusumSettings, Whitening
 from gateway.fdi.telemetry import FaultEpisode, SyncSummary, TimingSummary
-from gateway.fdi.thresholds import GatewayThresholds, Thresholds, design_fingerprint
+from gateway.fdi.thresholds import GatewayCusum, GatewayThresholds, Thresholds, design_fingerprint
 from gateway.model.system import SystemConfig
 from gateway.store.config import read_text, shown
 from gateway.synthesis.design import FilterBlock, FilterDesign, Norms, Verification, frozen
@@ -310,10 +311,39 @@ def save_thresholds(path: Path, thresholds: Thresholds) -> None:
                 "observed_inf": g.observed_inf.tolist(),
                 "design_fingerprint": g.design_fingerprint,
             }
+            | ({} if g.cusum is None else {"cusum": _cusum_to_dict(g.cusum)})
             for g in (thresholds.gateways[i] for i in sorted(thresholds.gateways))
         ],
     }
     write_json(path, payload)
+
+
+def _cusum_to_dict(c: GatewayCusum) -> dict[str, Any]:
+    w = c.whitening
+    return {
+        "order": w.order,
+        "shifts": list(c.shifts),
+        "mean": w.mean.tolist(),
+        "ar": w.ar.tolist(),
+        "sigma": w.sigma.tolist(),
+        "limit": c.limit.tolist(),
+        "observed_sup": c.observed_sup.tolist(),
+    }
+
+
+def _cusum_from_dict(data: dict[str, Any]) -> GatewayCusum:
+    whitening = Whitening(
+        mean=np.array(data["mean"], dtype=float),
+        ar=np.array(data["ar"], dtype=float).reshape(int(data["order"]), -1),
+        sigma=np.array(data["sigma"], dtype=float),
+    )
+    settings = CusumSettings(order=whitening.order, shifts=tuple(data["shifts"]))
+    return GatewayCusum(
+        whitening=whitening,
+        shifts=settings.shifts,
+        limit=np.array(data["limit"], dtype=float),
+        observed_sup=np.array(data["observed_sup"], dtype=float),
+    )
 
 
 def load_thresholds(
@@ -335,6 +365,7 @@ def load_thresholds(
                 observed_sup=np.array(g["observed_sup"], dtype=float),
                 observed_inf=np.array(g["observed_inf"], dtype=float),
                 design_fingerprint=str(g["design_fingerprint"]),
+                cusum=None if g.get("cusum") is None else _cusum_from_dict(g["cusum"]),
             )
             for g in data["gateways"]
         }

@@ -153,7 +153,7 @@ def test_a_targeted_campaign_rates_every_method_against_lordens_bound(
     data = {
         **{k: v for k, v in TINY.items() if k != "margin"},
         "false_alarm_target": 1.0,
-        "faults": [{"kind": "step", "sizes": [0.03, 0.1]}],
+        "faults": [{"kind": "step", "sizes": [0.03, 0.1]}, {"kind": "jam", "sizes": [1]}],
     }
     campaign = campaign_from_mapping(data)
     out = _prepared(tmp_path / "out", system, designs)
@@ -165,20 +165,26 @@ def test_a_targeted_campaign_rates_every_method_against_lordens_bound(
     for size in ("0.03", "0.1"):
         for j in ("1", "3"):  # the agents with fault runs
             cell = summary["methods"]["cusum"]["kinds"]["step"]["sizes"][size]["agents"][j]
-            for which in ("steady", "signature"):
-                bound = lorden[which][size][j]
-                ratio = lorden["ratios"][which]["cusum"][size][j]
-                assert bound > 0 and ratio == pytest.approx(cell["mean_delay"] / bound)
-        # Agent 2 has a bound but no fault runs: no ratio.
+            steady = lorden["steady"][size][j]
+            matched = lorden["signature"]["step"][size][j]
+            assert steady > 0 and matched > 0
+            ratios = lorden["ratios"]
+            assert ratios["steady"]["cusum"][size][j] == pytest.approx(cell["mean_delay"] / steady)
+            assert ratios["signature"]["cusum"]["step"][size][j] == pytest.approx(
+                cell["mean_delay"] / matched
+            )
+        # Agent 2 has bounds but no fault runs: no ratio.
         assert lorden["ratios"]["steady"]["cusum"][size]["2"] is None
     # A shift 10/3 times larger: (3/10)² of the steady bound.
     for j in ("1", "2", "3"):
         assert lorden["steady"]["0.1"][j] == pytest.approx(
-            lorden["steady"]["0.03"][j] / 11.11, rel=1e-3
+            lorden["steady"]["0.03"][j] * 0.09, rel=1e-9
         )
+    # A jam depends on the commands: no signature bound.
+    assert set(lorden["signature"]) == {"step"}
     text = report.read_text(encoding="utf-8")
-    assert "## Delay against Lorden's bound (step faults)" in text
-    assert "| cusum | 0.1 | 3 |" in text and "| discrete | 0.03 | 1 |" in text
+    assert "## Delay against Lorden's bound" in text
+    assert "| cusum | step | 0.1 | 3 |" in text and "| discrete | step | 0.03 | 1 |" in text
 
 
 def test_the_whitening_is_kept_and_refitted_when_its_inputs_change(

@@ -13,11 +13,12 @@ from gateway.fdi.sequential import (
     SequentialTest,
     Whitening,
     cusum_statistic,
+    fault_signature,
     fit_whitening,
     lorden_delay,
     shift_table,
     signature_delay,
-    step_signature,
+    statistic_after,
 )
 from gateway.model.lti import discretize
 from gateway.model.system import SystemConfig
@@ -66,6 +67,42 @@ def test_live_test_equals_the_offline_statistic() -> None:
     assert offline[-1].min() > 50.0
 
 
+def test_a_component_not_judged_resumes_on_an_up_to_date_history() -> None:
+    """Held at 0 while not judged, the whitening still fed: judged again from cycle 400 on,
+    the statistic is the offline one started there."""
+    x = _ar_process(1_000, 1, seed=5)
+    x[300:] += [8.0, 2.0]
+    w = fit_whitening([x], order=3)
+    test = SequentialTest(w, (0.2, 1.0))
+    judged = np.array([True, False])
+    live = np.array(
+        [test.step(x[k, 0], judged if 100 <= k < 400 else None) for k in range(x.shape[0])]
+    )
+    assert np.all(live[100:400, 1] == 0.0) and live[100:400, 0].max() > 0.0
+    resumed = statistic_after(w, (0.2, 1.0), x, 400)[:, 0]
+    np.testing.assert_allclose(live[400:, 1], resumed[400:, 1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(live[:, 0], statistic_after(w, (0.2, 1.0), x, 0)[:, 0, 0])
+
+
+def test_a_missing_residual_holds_its_component_until_the_history_is_whole() -> None:
+    x = _ar_process(600, 1, seed=6)
+    x[200:] += [8.0, 2.0]
+    w = fit_whitening([x], order=4)
+    test = SequentialTest(w, (0.5,))
+    out = []
+    for k in range(x.shape[0]):
+        r = x[k, 0].copy()
+        if k == 300:
+            r[1] = np.nan
+        out.append(test.step(r))
+    live = np.array(out)
+    assert np.all(np.isfinite(live))
+    # Cycle 300 and the 4 after it: component 1 held at 0 (its history holds the gap).
+    assert np.all(live[300:305, 1] == 0.0) and live[305, 1] > 0.0 and live[299, 1] > 0.0
+    # Component 0 is not touched by component 1's gap.
+    np.testing.assert_allclose(live[:, 0], statistic_after(w, (0.5,), x, 0)[:, 0, 0])
+
+
 def test_the_bank_is_the_largest_of_its_two_sided_cusums() -> None:
     rng = np.random.default_rng(4)
     e = rng.standard_normal((500, 3, 2)) + np.linspace(-1.0, 1.0, 500)[:, None, None]
@@ -98,8 +135,8 @@ def test_lorden_bound_and_the_signature_form_agree_on_a_constant_shift() -> None
     assert lorden_delay(0.45, gamma) == pytest.approx(math.log(gamma) / (0.45**2 / 2))
     constant = np.full(10_000, 0.45)
     assert signature_delay(constant, gamma) == pytest.approx(lorden_delay(0.45, gamma), abs=1.0)
-    # Past the signature's end its last value holds.
-    assert signature_delay(constant[:10], gamma) == pytest.approx(lorden_delay(0.45, gamma))
+    # A signature that ends first (the fault is over, or the run): not within it.
+    assert signature_delay(constant[:10], gamma) == math.inf
     # A transient at the onset carries information: the bound comes sooner.
     spiked = constant.copy()
     spiked[:3] = 4.0
@@ -107,7 +144,7 @@ def test_lorden_bound_and_the_signature_form_agree_on_a_constant_shift() -> None
     assert signature_delay(np.zeros(5), gamma) == math.inf
 
 
-def test_step_signature_settles_at_the_whitening_gain(
+def test_a_step_signature_settles_at_the_whitening_gain(
     system: SystemConfig, designs: dict[int, FilterDesign]
 ) -> None:
     """The deployed filter's steady fault gain is 1: a unit step ends up a shift of the
@@ -115,11 +152,18 @@ def test_step_signature_settles_at_the_whitening_gain(
     scale are what matter), not fitted."""
     m = len(system.agent_ids)
     w = Whitening(np.zeros(m), np.array([[1.2] * m, [-0.3] * m]), np.full(m, 0.01))
+    step, none = np.ones(4_000), np.zeros(4_000)
     for c, j in enumerate(system.agent_ids):
         plant = discretize(system.models[j], system.frame_period)
-        theta = step_signature(designs[j], plant, w, c, 4_000)
+        theta = fault_signature(designs[j], plant, w, c, step, none)
         assert theta[0] == 0.0  # the position moves one cycle after the fault
         assert theta[-1] == pytest.approx(w.gain[c], rel=0.02)
+        # Linear in the fault: twice the step, twice the signature; a sensor offset moves the
+        # residual at once.
+        np.testing.assert_allclose(
+            fault_signature(designs[j], plant, w, c, 2 * step, none), 2 * theta, rtol=1e-9
+        )
+        assert fault_signature(designs[j], plant, w, c, none, step)[0] != 0.0
 
 
 @pytest.mark.parametrize(

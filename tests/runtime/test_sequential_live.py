@@ -1,0 +1,171 @@
+"""The sequential test in the gateway: calibrated by ``hil-fdi calibrate --decision cusum``,
+kept in the thresholds file, run by every gateway on the embedded bus, its verdicts decoded
+with cantools from the GW_Status frames, for scenarios written for these tests."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from status_tap import StatusTap
+
+from gateway.cli import main
+from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import CusumSettings
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.runtime.rig import build_and_run
+from gateway.sim.calibration import calibrate
+from gateway.sim.scenario import FaultSpec, Scenario, generate
+from gateway.sim.simulate import simulate
+from gateway.store.artifacts import load_thresholds, save_thresholds
+from gateway.store.config import load_scenario
+from gateway.synthesis.design import FilterDesign
+from gateway.workflows import calibration_scenario
+
+JAM = Scenario(
+    "test-jam", duration=8.0, faults=(FaultSpec(3, "jam", onset=2.0, size=0.0),), seed=41
+)
+
+
+def _step(size: float) -> Scenario:
+    return Scenario(
+        f"test-step-{size:g}",
+        duration=6.0,
+        faults=(FaultSpec(1, "step", onset=2.0, size=size),),
+        seed=43,
+    )
+
+
+@pytest.fixture(scope="module")
+def cusum_thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresholds:
+    """As ``hil-fdi calibrate --decision cusum`` makes them: 20 fault-free runs of 60 s."""
+    scenario = calibration_scenario(load_scenario(), 60.0)
+    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
+    signals = generate(scenario, system.agent_ids, system.frame_period, bounds, range(1000, 1020))
+    return calibrate(
+        simulate(system, designs, signals),
+        designs,
+        warmup=1.0,
+        margin=0.25,
+        persistence=Persistence(3, 5),
+        model_hash=system.model_hash,
+        cusum=CusumSettings(),
+    )
+
+
+def _run(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    thresholds: Thresholds,
+    scenario: Scenario,
+) -> StatusTap:
+    tap = StatusTap()
+    build_and_run(
+        system,
+        designs,
+        thresholds,
+        scenario,
+        listeners=[tap],
+        channel=f"cusum-{threading.get_ident()}-{id(tap)}",
+    )
+    return tap
+
+
+def _first_fault(history: list[tuple[int, str, bool]]) -> int | None:
+    return next((c for c, s, _ in history if s == "FAULT"), None)
+
+
+def _fault_episodes(history: list[tuple[int, str, bool]]) -> int:
+    episodes, before = 0, None
+    for _, state, _ in history:
+        episodes += state == "FAULT" and before != "FAULT"
+        before = state
+    return episodes
+
+
+def test_the_thresholds_file_keeps_the_sequential_test(
+    tmp_path: Path,
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    cusum_thresholds: Thresholds,
+) -> None:
+    path = tmp_path / "thresholds.json"
+    save_thresholds(path, cusum_thresholds)
+    loaded = load_thresholds(path, system, designs)
+    for i, g in cusum_thresholds.gateways.items():
+        a, b = g.cusum, loaded.gateways[i].cusum
+        assert a is not None and b is not None
+        assert a.shifts == b.shifts
+        for name in ("mean", "ar", "sigma"):
+            assert np.array_equal(getattr(a.whitening, name), getattr(b.whitening, name))
+        assert np.array_equal(a.limit, b.limit) and np.array_equal(a.observed_sup, b.observed_sup)
+        np.testing.assert_allclose(a.limit, 1.25 * a.observed_sup)
+    # What a gateway and the demo say when they start.
+    assert loaded.decision() == (
+        "the CUSUM bank on each whitened residual (order 8, shifts 0.01, 0.03, 0.1), 3 of 5 cycles"
+    )
+
+
+def test_a_jam_is_one_fault_held_while_it_lasts(
+    system: SystemConfig, designs: dict[int, FilterDesign], cusum_thresholds: Thresholds
+) -> None:
+    tap = _run(system, designs, cusum_thresholds, JAM)
+    onset = round(2.0 / system.frame_period)
+    for gateway in system.agent_ids:
+        h = tap.history(gateway, 3)
+        assert _fault_episodes(h) == 1, gateway
+        first = _first_fault(h)
+        assert first is not None and onset <= first < onset + 300, (gateway, first)
+        assert all(s == "FAULT" for c, s, _ in h if c >= first), gateway
+        for other in (1, 2):
+            assert _fault_episodes(tap.history(gateway, other)) == 0, (gateway, other)
+
+
+def test_the_sequential_test_finds_a_small_step_the_bands_miss(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    thresholds: Thresholds,
+    cusum_thresholds: Thresholds,
+) -> None:
+    """A step of 0.02 on agent 1 for 4 s: inside the bands (their half-width is ~0.045),
+    found by the CUSUM, by every gateway, and blamed on agent 1 only."""
+    scenario = _step(0.02)
+    onset = round(2.0 / system.frame_period)
+    with_bands = _run(system, designs, thresholds, scenario)
+    with_cusum = _run(system, designs, cusum_thresholds, scenario)
+    assert thresholds.decision() == "each residual against its band, 3 of 5 cycles"
+    for gateway in system.agent_ids:
+        assert _first_fault(with_bands.history(gateway, 1)) is None, gateway
+        first = _first_fault(with_cusum.history(gateway, 1))
+        assert first is not None and onset <= first < onset + 2_000, (gateway, first)
+        for other in (2, 3):
+            assert _fault_episodes(with_cusum.history(gateway, other)) == 0, (gateway, other)
+
+
+def test_calibrate_cli_writes_the_sequential_test(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], system: SystemConfig
+) -> None:
+    out = tmp_path / "thr.json"
+    design = tmp_path / "design.json"
+    args = ["calibrate", "--runs", "2", "--duration", "5", "--design", str(design)]
+    code = main([*args, "--decision", "cusum", "--cusum-shifts", "0.02,0.2", "--out", str(out)])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "CUSUM limit" in text and "shifts 0.02, 0.2" in text
+    from gateway.store.artifacts import load_designs
+
+    loaded = load_thresholds(out, system, load_designs(design, system))
+    assert all(
+        g.cusum is not None and g.cusum.shifts == (0.02, 0.2) for g in loaded.gateways.values()
+    )
+
+
+@pytest.mark.parametrize("shifts", ["0.1,-1", "x", ""])
+def test_calibrate_cli_refuses_bad_shifts(capsys: pytest.CaptureFixture[str], shifts: str) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["calibrate", "--decision", "cusum", "--cusum-shifts", shifts])
+    assert exc.value.code == 2
+    assert "expected residual shifts > 0 separated by commas" in capsys.readouterr().err
