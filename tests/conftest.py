@@ -16,6 +16,7 @@ import pytest
 
 from gateway.bus.embedded import open_channels as embedded_channels
 from gateway.fdi.decision import Persistence
+from gateway.fdi.sequential import CusumSettings
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.sim.calibration import calibrate
@@ -58,6 +59,23 @@ def thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresh
         margin=0.25,
         persistence=Persistence(3, 5),
         model_hash=system.model_hash,
+    )
+
+
+@pytest.fixture(scope="session")
+def cusum_thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresholds:
+    """As ``hil-fdi calibrate --decision cusum`` makes them: 20 fault-free runs of 60 s."""
+    scenario = calibration_scenario(load_scenario(), 60.0)
+    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
+    signals = generate(scenario, system.agent_ids, system.frame_period, bounds, CALIBRATION_SEEDS)
+    return calibrate(
+        simulate(system, designs, signals),
+        designs,
+        warmup=1.0,
+        margin=0.25,
+        persistence=Persistence(3, 5),
+        model_hash=system.model_hash,
+        cusum=CusumSettings(),
     )
 
 

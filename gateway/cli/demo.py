@@ -260,6 +260,7 @@ def _do_demo(args: argparse.Namespace) -> int:
         {i: d.members for i, d in designs.items()},
         scenario.faults,
         system.frame_period,
+        sequential=thresholds.sequential,
     )
     log = None if args.no_log else open_log(args.log or out_dir / "bus.log", args.log_max_bytes)
     started = time.perf_counter()

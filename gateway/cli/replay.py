@@ -81,6 +81,7 @@ def _do_replay(args: argparse.Namespace) -> int:
             {i: d.members for i, d in designs.items()},
             scenario.faults,
             system.frame_period,
+            sequential=thresholds.sequential,
         )
     monitor = monitor_config(args, system.frame_period)
     log = open_log(out)

@@ -107,6 +107,7 @@ class CycleReport:
     events: tuple[str, ...]
     test_failed: int = 0  # bit q: the per-cycle decision about member q failed this cycle
     commands: FloatArray | None = None  # (m,) the SYNC's commands to the members; None: none
+    statistic: FloatArray | None = None  # (m,) the sequential test's (0: not judged); None: bands
 
     @property
     def fault_mask(self) -> int:
@@ -193,6 +194,7 @@ class GatewayMonitor:
         cusum = thresholds.cusum
         self.sequential = None if cusum is None else SequentialTest(cusum.whitening, cusum.shifts)
         self._limit = [] if cusum is None else cusum.limit.tolist()
+        self._statistic: FloatArray | None = None  # this cycle's, for its report
         m = len(self.members)
         self._z_map = np.zeros((m, m))
         self._z_map[:, 0] = 1.0
@@ -491,6 +493,7 @@ class GatewayMonitor:
             exceeded = [v > up or v < lo for v, up, lo in bands]
         else:
             g = self.sequential.step(r)
+            self._statistic = g
             exceeded = [v > h for v, h in zip(g.tolist(), self._limit, strict=True)]
         if any(exceeded) or self.latch.raised:
             exceed = np.array(exceeded)
@@ -595,6 +598,7 @@ class GatewayMonitor:
         evaluated = np.array([s is AgentState.OK for s in states])
         if self.sequential is not None:  # judged on its statistic, evaluated components only
             g = self.sequential.step(r, evaluated)
+            self._statistic = g
             exceed = evaluated & (g > np.asarray(self._limit))
         judged = evaluated | widened
         alarm = self.latch.step(exceed & judged)
@@ -647,6 +651,7 @@ class GatewayMonitor:
             events=tuple(events),
             test_failed=failed,
             commands=None if u is None else u[0],
+            statistic=self._statistic,
         )
 
     @property

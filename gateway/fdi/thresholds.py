@@ -109,15 +109,20 @@ class Thresholds:
     def __post_init__(self) -> None:
         object.__setattr__(self, "gateways", dict(self.gateways))
 
+    @property
+    def sequential(self) -> bool:
+        """Some gateway decides by the sequential test (the run's layout shows its view)."""
+        return any(g.cusum is not None for g in self.gateways.values())
+
     def decision(self) -> str:
         """How its gateways decide, in words (what a gateway says when it starts)."""
         k, n = self.persistence.k, self.persistence.n
-        tests = {g.cusum for g in self.gateways.values()}
-        if tests == {None}:
+        tests = [g.cusum for g in self.gateways.values() if g.cusum is not None]
+        if not tests:
             return f"each residual against its band, {k} of {n} cycles"
-        shifts = sorted({s for c in tests if c is not None for s in c.shifts})
-        orders = sorted({c.whitening.order for c in tests if c is not None})
-        mixed = "" if None not in tests else " (some gateways: their bands)"
+        shifts = sorted({s for c in tests for s in c.shifts})
+        orders = sorted({c.whitening.order for c in tests})
+        mixed = "" if len(tests) == len(self.gateways) else " (some gateways: their bands)"
         return (
             f"the CUSUM bank on each whitened residual (order {'/'.join(map(str, orders))},"
             f" shifts {', '.join(f'{v:g}' for v in shifts)}), {k} of {n} cycles{mixed}"

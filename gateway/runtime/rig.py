@@ -94,6 +94,7 @@ def make_gateway_node(
             path=None if record_dir is None else recording_path(record_dir, agent_id),
             connect=connect,
             run={i: d.members for i, d in designs.items()},
+            cusum_limit=None if th.cusum is None else th.cusum.limit,
         )
     return GatewayNode(
         codec,

@@ -82,6 +82,8 @@ SERIES_COLOURS: Final = (0x1E88E5FF, 0xF4511EFF, 0x43A047FF, 0x8E24AAFF, 0xFDD83
 
 
 DIAGNOSIS_ENTITIES: Final = ("residual", "threshold_upper", "threshold_lower")
+# A gateway that decides by the sequential test: its statistic and limit, in their own view.
+SEQUENTIAL_ENTITIES: Final = ("cusum", "cusum_limit")
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,14 +99,16 @@ class ViewSpec:
 
 
 def run_layout(
-    gateways: Mapping[int, Sequence[int]], *, live: bool
+    gateways: Mapping[int, Sequence[int]], *, live: bool, sequential: bool = False
 ) -> dict[str, list[list[ViewSpec]]]:
     """The views of a whole run, by tab, a column per gateway (``gateways``: each gateway's
     monitored agents).
 
     ``Diagnosis``: per gateway its residuals against their thresholds (nothing else in that
-    view) over its verdict timeline per agent, with (where the scenario is known) a timeline
-    per faulty agent it monitors of when its fault is injected (``/scenario/agent_<j>``).
+    view), with ``sequential`` (gateways that decide by the sequential test) its CUSUM
+    statistic against its limit below, over its verdict timeline per agent, with (where the
+    scenario is known) a timeline per faulty agent it monitors of when its fault is injected
+    (``/scenario/agent_<j>``).
     Live (``demo``, the rig, ``replay``) also: ``Positions and bus`` (per gateway the
     commands and positions it received over its frame health: received, missing, late,
     invalid per source, and bad frames) and ``Timing`` (SYNC-to-
@@ -118,6 +122,17 @@ def run_layout(
                 f"Gateway {i}: residuals vs thresholds",
                 tuple(f"/agent_{i}/{e}" for e in DIAGNOSIS_ENTITIES),
                 share=1.25,  # its verdict view below holds up to two timelines per agent
+            ),
+            *(
+                [
+                    ViewSpec(
+                        "TimeSeries",
+                        f"Gateway {i}: CUSUM statistic vs limit",
+                        tuple(f"/agent_{i}/{e}" for e in SEQUENTIAL_ENTITIES),
+                    )
+                ]
+                if sequential
+                else []
             ),
             ViewSpec(
                 "StateTimeline",
@@ -187,13 +202,15 @@ def _view(v: ViewSpec) -> rrb.View:
     return rrb.TextLogView(origin="/", contents=contents, name=v.name)
 
 
-def blueprint(gateways: Mapping[int, Sequence[int]], *, live: bool) -> rrb.Blueprint:
+def blueprint(
+    gateways: Mapping[int, Sequence[int]], *, live: bool, sequential: bool = False
+) -> rrb.Blueprint:
     """The Rerun blueprint of :func:`run_layout`. Every process of a run sends the same one, so
     whichever of the run's files the viewer takes its layout from, it shows every gateway; on
     the ``cycle`` timeline, the whole run on every plot's time axis (with the files compacted,
     :func:`compact_recording`, the viewer has it all to show on open)."""
     tabs = []
-    for tab, columns in run_layout(gateways, live=live).items():
+    for tab, columns in run_layout(gateways, live=live, sequential=sequential).items():
         views = [
             rrb.Vertical(*[_view(v) for v in column], row_shares=[v.share for v in column])
             for column in columns
@@ -398,6 +415,8 @@ def record_scenario(
     gateways: Mapping[int, Sequence[int]],
     faults: Sequence[FaultSpec],
     period: float,
+    *,
+    sequential: bool = False,
 ) -> Path:
     """The fault onsets and ends of a live run's scenario (:func:`send_fault_marks`), in a file
     of their own beside the gateways' (same recording id, same layout), so the run's events
@@ -405,7 +424,8 @@ def record_scenario(
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
     output_dir(path.parent, "recording directory")
     path = unused_path(path)
-    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=blueprint(gateways, live=True))
+    layout = blueprint(gateways, live=True, sequential=sequential)
+    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=layout)
     send_fault_marks(rec, faults, period)
     rec.flush(timeout_sec=1e9)
     rec.disconnect()
@@ -500,7 +520,8 @@ class GatewayRecorder:
 
     Entities (under ``/agent_<i>``): ``positions``, ``commands`` (the SYNC's, NaN where it
     was missing or invalid), ``z``, ``residual``, ``threshold_upper``,
-    ``threshold_lower``, ``state`` (verdict codes, see the DBC; ``FAULT`` is the confirmed
+    ``threshold_lower``, with the sequential test ``cusum`` and ``cusum_limit``, ``state``
+    (verdict codes, see the DBC; ``FAULT`` is the confirmed
     state), ``verdict/agent_<j>`` (the same as named state changes, a row per change, and a
     line per change under ``/events/gateway_<i>``), ``test_failed`` (1 where the per-cycle
     decision failed), ``health/<source>`` (frames received, missing, late, invalid) and
@@ -527,9 +548,12 @@ class GatewayRecorder:
         connect: str | None = None,
         batch: int = 1000,
         run: Mapping[int, Sequence[int]] | None = None,
+        cusum_limit: FloatArray | None = None,
     ) -> None:
         """``run``: every gateway of the run and the agents it monitors, for the layout (which
-        every process of the run sends alike); None: this gateway alone."""
+        every process of the run sends alike); None: this gateway alone. ``cusum_limit``: the
+        gateway decides by the sequential test, with these limits (its statistic is recorded
+        as ``cusum``, the limits as ``cusum_limit``)."""
         if path is None and connect is None:
             raise ValueError("GatewayRecorder: expected a file path, a viewer URL or both")
         self.agent = agent_id
@@ -543,7 +567,10 @@ class GatewayRecorder:
         if connect is not None:
             sinks.append(rr.GrpcSink(connect))
         layout = run if run is not None else {agent_id: self.members}
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint(layout, live=True))
+        sequential = cusum_limit is not None
+        self.rec.set_sinks(
+            *sinks, default_blueprint=blueprint(layout, live=True, sequential=sequential)
+        )
         self.path = path  # the file written (a new one per start)
         self.connect = connect
         self.viewer_behind = 0  # pushes that did not reach the viewer in VIEWER_WAIT
@@ -553,6 +580,7 @@ class GatewayRecorder:
         self._push_every = PUSH_SECONDS if connect is None else VIEWER_PUSH_SECONDS
         self.upper = np.asarray(upper, dtype=np.float64)
         self.lower = np.asarray(lower, dtype=np.float64)
+        self.cusum_limit = None if cusum_limit is None else np.asarray(cusum_limit, np.float64)
         self._cycles: list[int] = []
         self._times: list[float] = []
         self._new_rows()
@@ -566,6 +594,9 @@ class GatewayRecorder:
         base = f"/agent_{agent_id}"
         names = [f"agent {j}" for j in self.members]
         diagnosis_style(self.rec, agent_id, self.members)
+        if sequential:
+            agent_lines(self.rec, f"{base}/cusum", self.members, "CUSUM", 2.0)
+            agent_lines(self.rec, f"{base}/cusum_limit", self.members, "CUSUM limit", 1.0)
         for entity in ("z", "state", "test_failed"):
             series_style(self.rec, f"{base}/{entity}", names)
         agent_lines(self.rec, f"{base}/positions", self.members, "y", 2.0)
@@ -586,6 +617,7 @@ class GatewayRecorder:
         self._commands: list[FloatArray] = []
         self._states: list[tuple[int, ...]] = []  # CycleReport.states per cycle
         self._failed: list[int] = []  # CycleReport.test_failed per cycle
+        self._statistic: list[FloatArray] = []  # CycleReport.statistic (sequential test)
 
     def add(self, report: CycleReport, monitor: GatewayMonitor, counters: FrameCounters) -> None:
         self._cycles.append(report.cycle)
@@ -597,12 +629,17 @@ class GatewayRecorder:
         self._commands.append(self._no_commands if commands is None else commands)
         self._states.append(report.states)
         self._failed.append(report.test_failed)
+        if self.cusum_limit is not None:
+            statistic = report.statistic
+            self._statistic.append(self._no_commands if statistic is None else statistic)
         if report.cycle % SLOW_EVERY == 0:
             self._slow_cycles.append(report.cycle)
             self._slow_times.append(report.timestamp)
             slow = self._slow
             slow.setdefault("threshold_upper", []).append(self.upper)
             slow.setdefault("threshold_lower", []).append(self.lower)
+            if self.cusum_limit is not None:
+                slow.setdefault("cusum_limit", []).append(self.cusum_limit)
             for source, h in monitor.health.items():
                 name = "command" if source == 0 else f"agent_{source}"
                 slow.setdefault(f"health/{name}", []).append(
@@ -662,6 +699,8 @@ class GatewayRecorder:
                 "state": states.astype(np.float64),
                 "test_failed": bits.astype(np.float64),
             }
+            if self.cusum_limit is not None:
+                rows["cusum"] = self._statistic
             cycles = np.array(self._cycles, dtype=np.int64)
             times = np.array(self._times, dtype=np.float64)
             times = np.where(np.isfinite(times), times, 0.0)

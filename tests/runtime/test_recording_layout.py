@@ -135,6 +135,50 @@ def test_every_gateway_file_of_a_run_has_the_whole_runs_views_each_showing_its_e
     assert [s for _, s in state_changes(files[0], "/agent_1/verdict/agent_2")][-1] == "OK"
 
 
+def test_a_sequential_runs_files_show_the_statistic_against_its_limit(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    cusum_thresholds: Thresholds,
+    tmp_path: Path,
+) -> None:
+    """Gateways that decide by the CUSUM bank: one more view per gateway, its statistic and
+    limit and nothing else; the statistic is 0 while not judged and crosses the limit where
+    the verdict goes FAULT."""
+    build_and_run(
+        system,
+        designs,
+        cusum_thresholds,
+        SCENARIO,
+        record_dir=tmp_path,
+        recording_id="layout-cusum",
+        channel=f"layout-cusum-{threading.get_ident()}",
+    )
+    files = [tmp_path / f"gateway_{i}.rrd" for i in GATEWAYS]
+    members = {i: designs[i].members for i in GATEWAYS}
+    expected = expected_live_views(members)
+    for i in GATEWAYS:
+        expected[f"Gateway {i}: CUSUM statistic vs limit"] = (
+            "TimeSeries",
+            {f"/agent_{i}/cusum", f"/agent_{i}/cusum_limit"},
+        )
+    logged = set().union(*(entities(f) for f in files))
+    for f in files:
+        layout = views(f)
+        assert set(layout) == set(expected), f.name
+        for name, (kind, query) in layout.items():
+            assert (kind, shown(query, logged)) == expected[name], name
+    statistic = dict(series(files[0], "/agent_1/cusum"))
+    limit = cusum_thresholds.gateways[1].cusum
+    assert limit is not None and len(statistic) == 3000
+    fault = next(c for c, s in state_changes(files[0], "/agent_1/verdict/agent_1") if s == "FAULT")
+    # Not judged before the warm-up's end (NOT_READY): 0. Over the limit where it is FAULT.
+    assert all(statistic[k][0] == 0.0 for k in range(100))
+    assert max(statistic[k][0] for k in range(1000, 2000)) < limit.limit[0]
+    assert statistic[fault][0] > limit.limit[0] and 2000 <= fault <= 2100, fault
+    recorded_limit = dict(series(files[0], "/agent_1/cusum_limit"))
+    assert all(row == pytest.approx(limit.limit.tolist()) for row in recorded_limit.values())
+
+
 def test_the_simulation_recording_has_the_offline_views_each_showing_its_entities(
     tmp_path: Path,
 ) -> None:

@@ -12,18 +12,12 @@ import pytest
 from status_tap import StatusTap
 
 from gateway.cli import main
-from gateway.fdi.decision import Persistence
-from gateway.fdi.sequential import CusumSettings
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.runtime.rig import build_and_run
-from gateway.sim.calibration import calibrate
-from gateway.sim.scenario import FaultSpec, Scenario, generate
-from gateway.sim.simulate import simulate
+from gateway.sim.scenario import FaultSpec, Scenario
 from gateway.store.artifacts import load_thresholds, save_thresholds
-from gateway.store.config import load_scenario
 from gateway.synthesis.design import FilterDesign
-from gateway.workflows import calibration_scenario
 
 JAM = Scenario(
     "test-jam", duration=8.0, faults=(FaultSpec(3, "jam", onset=2.0, size=0.0),), seed=41
@@ -36,23 +30,6 @@ def _step(size: float) -> Scenario:
         duration=6.0,
         faults=(FaultSpec(1, "step", onset=2.0, size=size),),
         seed=43,
-    )
-
-
-@pytest.fixture(scope="module")
-def cusum_thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresholds:
-    """As ``hil-fdi calibrate --decision cusum`` makes them: 20 fault-free runs of 60 s."""
-    scenario = calibration_scenario(load_scenario(), 60.0)
-    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
-    signals = generate(scenario, system.agent_ids, system.frame_period, bounds, range(1000, 1020))
-    return calibrate(
-        simulate(system, designs, signals),
-        designs,
-        warmup=1.0,
-        margin=0.25,
-        persistence=Persistence(3, 5),
-        model_hash=system.model_hash,
-        cusum=CusumSettings(),
     )
 
 
