@@ -482,15 +482,19 @@ def lorden_section(summary: Mapping[str, Any]) -> list[str]:
         " signature θ_k, k cycles after the onset (the plant and the filter driven by the"
         " fault alone), for the kinds linear in their size (a loss of effectiveness and a jam"
         " depend on the commands: no bound here). `> window` when the information does not"
-        " reach ln(γ) within the fault window. Where the filter's transient at a step's onset"
+        " reach ln(γ) within the fault window. The signature has no quantisation: a sensor"
+        " bias below the position's LSB, which the bus does not carry at all, still has a"
+        " bound (of about 0). Where the filter's transient at a step's onset"
         " is large against the noise at those frequencies, a test matched to that transient"
         " could be far faster than the steady bound; it would be a test for that fault"
         " shape, leaning on the model's fastest dynamics.",
         "",
         "A ratio is a method's mean delay over its detected runs divided by the bound (1 is"
         " the bound; it is asymptotic, and a mean over few runs, so a ratio a little under 1"
-        " is within its error; well under 1 against *steady* means the method profited from"
-        " the onset transient). The bounds are the deployed residual's; the other methods'"
+        " is within its error; where most runs are missed, the detected ones are the lucky"
+        " few and their mean is biased low; well under 1 against *steady* at a size detected"
+        " in every run means the method profited from the onset transient). The bounds are"
+        " the deployed residual's; the other methods'"
         " residuals carry other noise, so for them a ratio says how far they are from what"
         " the deployed residual allows.",
         "",
