@@ -212,41 +212,55 @@ class SequentialTest:
 
     def __init__(self, whitening: Whitening, shifts: Sequence[float]) -> None:
         self.whitening = whitening
-        self._theta = shift_table(whitening, shifts)
-        m = whitening.components
-        self._history = np.zeros((whitening.order, m))  # centred residuals, newest first
-        self._fresh = np.full(m, whitening.order)  # finite residuals in the history
-        self._g = np.zeros((2, self._theta.shape[0], m))
-        self._signed = self._theta[None] * np.array([1.0, -1.0])[:, None, None]
-        self._drift = self._theta[None] ** 2 / 2.0
+        theta = shift_table(whitening, shifts)
+        m, p = whitening.components, whitening.order
+        # The history of centred residuals, newest first, flat: lag i+1 of component j at
+        # i*m + j; the whitening's sum is then one product with a block of the coefficients.
+        self._history = np.zeros(p * m)
+        self._ar = np.zeros((m, p * m))
+        for i in range(p):
+            self._ar[np.arange(m), i * m + np.arange(m)] = whitening.ar[i]
+        self._m = m
+        self._mean = whitening.mean
+        self._inv_sigma = 1.0 / whitening.sigma
+        self._fresh = np.full(m, p)  # finite residuals in the history
+        self._all_fresh = True
+        # Both signs of every shift, one row each: g_k = max(0, g + signed * e - drift).
+        self._signed = np.concatenate([theta, -theta])
+        self._drift = np.concatenate([theta, theta]) ** 2 / 2.0
+        self._g = np.zeros(self._signed.shape)
 
     def reset(self, component: int) -> None:
         """Forget a component's history and evidence (its statistic is 0 until ``order``
         residuals have come in)."""
-        self._history[:, component] = 0.0
+        self._history[component :: self._m] = 0.0
         self._fresh[component] = 0
-        self._g[:, :, component] = 0.0
+        self._all_fresh = False
+        self._g[:, component] = 0.0
 
     def step(self, r: FloatArray, judged: NDArray[np.bool_] | None = None) -> FloatArray:
-        w = self.whitening
-        x = r - w.mean
-        finite = np.isfinite(x)
-        if not finite.all():
+        x = r - self._mean
+        if not np.isfinite(x).all():
+            finite = np.isfinite(x)
             x = np.where(finite, x, 0.0)
-            self._fresh = np.where(finite, self._fresh, -1)
-        e = (x - np.einsum("im,im->m", w.ar, self._history)) / w.sigma
-        self._history[1:] = self._history[:-1]
-        self._history[0] = x
+            self._fresh[~finite] = -1
+            self._all_fresh = False
+        e = (x - self._ar @ self._history) * self._inv_sigma
+        history, m = self._history, self._m
+        history[m:] = history[:-m]
+        history[:m] = x
         g = self._g
-        g += self._signed * e - self._drift
+        g += self._signed * e
+        g -= self._drift
         np.maximum(g, 0.0, out=g)
-        ready = self._fresh >= w.order
-        if not ready.all():
-            self._fresh = np.minimum(self._fresh + 1, w.order)
-            g[:, :, ~ready] = 0.0
+        if not self._all_fresh:
+            ready = self._fresh >= self.whitening.order
+            self._fresh = np.minimum(self._fresh + 1, self.whitening.order)
+            self._all_fresh = bool(self._fresh.min() >= self.whitening.order)
+            g[:, ~ready] = 0.0
         if judged is not None:
-            g[:, :, ~judged] = 0.0
-        return np.asarray(g.max(axis=(0, 1)))
+            g[:, ~judged] = 0.0
+        return np.asarray(g.max(axis=0))
 
 
 def lorden_delay(theta: float, arl_cycles: float) -> float:

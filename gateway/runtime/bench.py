@@ -170,7 +170,13 @@ def gateway_cost(
     th = thresholds.gateways[i]
     with tempfile.TemporaryDirectory() as tmp:
         recorder = GatewayRecorder(
-            i, designs[i].members, th.upper, th.lower, "bench", path=Path(tmp) / "bench.rrd"
+            i,
+            designs[i].members,
+            th.upper,
+            th.lower,
+            "bench",
+            path=Path(tmp) / "bench.rrd",
+            cusum_limit=None if th.cusum is None else th.cusum.limit,
         )
         monitor = GatewayMonitor(designs[i], th, thresholds.persistence, counters=codec.counters)
         node = GatewayNode(codec, monitor, recorder=recorder)
