@@ -21,7 +21,7 @@ from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
 from gateway.sim.calibration import calibrate
 from gateway.sim.scenario import generate
-from gateway.sim.simulate import simulate
+from gateway.sim.simulate import SimulationResult, simulate
 from gateway.store.config import load_scenario, load_system
 from gateway.synthesis.design import FilterDesign
 from gateway.synthesis.methods import DiscreteSynthesis
@@ -47,36 +47,45 @@ CALIBRATION_SEEDS = list(range(1000, 1020))
 
 
 @pytest.fixture(scope="session")
-def thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresholds:
-    """Thresholds as ``hil-fdi calibrate`` makes them: 20 fault-free runs of 60 s."""
+def calibration_runs(system: SystemConfig, designs: dict[int, FilterDesign]) -> SimulationResult:
+    """The fault-free runs ``hil-fdi calibrate`` makes: 20 of 60 s."""
     scenario = calibration_scenario(load_scenario(), 60.0)
     bounds = {j: m.disturbance_bound for j, m in system.models.items()}
     signals = generate(scenario, system.agent_ids, system.frame_period, bounds, CALIBRATION_SEEDS)
+    return simulate(system, designs, signals)
+
+
+def _calibrated(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    runs: SimulationResult,
+    cusum: CusumSettings | None,
+) -> Thresholds:
     return calibrate(
-        simulate(system, designs, signals),
+        runs,
         designs,
         warmup=1.0,
         margin=0.25,
         persistence=Persistence(3, 5),
         model_hash=system.model_hash,
+        cusum=cusum,
     )
 
 
 @pytest.fixture(scope="session")
-def cusum_thresholds(system: SystemConfig, designs: dict[int, FilterDesign]) -> Thresholds:
-    """As ``hil-fdi calibrate --decision cusum`` makes them: 20 fault-free runs of 60 s."""
-    scenario = calibration_scenario(load_scenario(), 60.0)
-    bounds = {j: m.disturbance_bound for j, m in system.models.items()}
-    signals = generate(scenario, system.agent_ids, system.frame_period, bounds, CALIBRATION_SEEDS)
-    return calibrate(
-        simulate(system, designs, signals),
-        designs,
-        warmup=1.0,
-        margin=0.25,
-        persistence=Persistence(3, 5),
-        model_hash=system.model_hash,
-        cusum=CusumSettings(),
-    )
+def thresholds(
+    system: SystemConfig, designs: dict[int, FilterDesign], calibration_runs: SimulationResult
+) -> Thresholds:
+    """Thresholds as ``hil-fdi calibrate`` makes them."""
+    return _calibrated(system, designs, calibration_runs, None)
+
+
+@pytest.fixture(scope="session")
+def cusum_thresholds(
+    system: SystemConfig, designs: dict[int, FilterDesign], calibration_runs: SimulationResult
+) -> Thresholds:
+    """As ``hil-fdi calibrate --decision cusum`` makes them, on the same runs."""
+    return _calibrated(system, designs, calibration_runs, CusumSettings())
 
 
 def _children() -> set[int]:

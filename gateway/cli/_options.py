@@ -271,6 +271,24 @@ def number_in(
     return parse
 
 
+def positive_numbers(example: str) -> Callable[[str], list[float]]:
+    """An argparse type: comma-separated finite numbers > 0, at least one (``example`` shows
+    one in the usage error, e.g. ``"0.01,0.1"``)."""
+
+    def parse(text: str) -> list[float]:
+        try:
+            values = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            values = []
+        if not values or not all(math.isfinite(v) and v > 0 for v in values):
+            raise argparse.ArgumentTypeError(
+                f"expected comma-separated numbers > 0, e.g. {example}, got {text!r}"
+            )
+        return values
+
+    return parse
+
+
 def int_in(low: int, high: int | None = None) -> Callable[[str], int]:
     """An argparse type: an integer ``low..high`` (``high`` None: ``>= low``), else a usage
     error that says so."""

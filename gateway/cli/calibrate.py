@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gateway.cli._options import add_config_argument, int_in, number_in
+from gateway.cli._options import add_config_argument, int_in, number_in, positive_numbers
 from gateway.cli._output import REPORTER, table
 from gateway.fdi.sequential import DEFAULT_ORDER, DEFAULT_SHIFTS, MAX_ORDER, CusumSettings
 from gateway.sim.scenario import MAX_DURATION
@@ -83,18 +82,6 @@ def _cusum_settings(args: argparse.Namespace) -> CusumSettings | None:
     return CusumSettings(order=args.cusum_order, shifts=tuple(args.cusum_shifts))
 
 
-def _shifts(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if not values or not all(math.isfinite(v) and v > 0 for v in values):
-        raise argparse.ArgumentTypeError(
-            f"expected residual shifts > 0 separated by commas (e.g. 0.01,0.03,0.1), got {text!r}"
-        )
-    return values
-
-
 def add_subparser(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         "calibrate",
@@ -162,7 +149,7 @@ def add_subparser(subparsers: Subparsers) -> None:
     )
     p.add_argument(
         "--cusum-shifts",
-        type=_shifts,
+        type=positive_numbers("0.01,0.03,0.1"),
         default=list(DEFAULT_SHIFTS),
         help="residual shifts the CUSUMs are tuned for, comma-separated (default "
         + ",".join(f"{v:g}" for v in DEFAULT_SHIFTS)

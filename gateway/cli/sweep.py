@@ -6,29 +6,15 @@ Why no feasible design of Theorem 1 beats r = 0 is explained in ``docs/paper.md`
 from __future__ import annotations
 
 import argparse
-import math
 from typing import TYPE_CHECKING
 
-from gateway.cli._options import add_config_argument, number_in
+from gateway.cli._options import add_config_argument, number_in, positive_numbers
 from gateway.cli._output import ProgressLine, table
 from gateway.model.system import PaperParameters
 from gateway.store.config import load_system
 
 if TYPE_CHECKING:
     from gateway.cli._options import Subparsers
-
-
-def _floats(text: str) -> list[float]:
-    """Comma-separated finite numbers > 0 (``--alphas``, ``--phis``), at least one."""
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        values = []
-    if not values or not all(math.isfinite(v) and v > 0 for v in values):
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated numbers > 0, e.g. 0.01,0.1, got {text!r}"
-        )
-    return values
 
 
 def _agents(text: str) -> list[int]:
@@ -94,13 +80,13 @@ def add_subparser(subparsers: Subparsers) -> None:
     add_config_argument(p)
     p.add_argument(
         "--alphas",
-        type=_floats,
+        type=positive_numbers("0.01,0.1"),
         default=[0.01, 0.1, 1.0, 10.0],
         help="comma-separated α values (default 0.01,0.1,1,10)",
     )
     p.add_argument(
         "--phis",
-        type=_floats,
+        type=positive_numbers("0.01,0.1"),
         default=[5e2, 5e4, 5e6, 5e8],
         help="comma-separated φ values (default 5e2,5e4,5e6,5e8)",
     )

@@ -3,10 +3,18 @@ cantools from the DBC (not with the project's codec, and not from the gateways' 
 
 from __future__ import annotations
 
+import threading
+
 import can
 import cantools
 
 from gateway.bus.codec import default_dbc_path
+from gateway.fdi.monitor import MonitorConfig
+from gateway.fdi.thresholds import Thresholds
+from gateway.model.system import SystemConfig
+from gateway.runtime.rig import build_and_run
+from gateway.sim.scenario import Scenario
+from gateway.synthesis.design import FilterDesign
 
 STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID"}
 
@@ -67,3 +75,33 @@ class StatusTap:
             )
             for cycle, signals in self._decoded("FDI_Consensus")
         ]
+
+
+def fault_episodes(history: list[tuple[int, str, bool]]) -> int:
+    """How many times a :meth:`StatusTap.history` went to FAULT."""
+    episodes, before = 0, None
+    for _, state, _ in history:
+        episodes += state == "FAULT" and before != "FAULT"
+        before = state
+    return episodes
+
+
+def tapped_run(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    thresholds: Thresholds,
+    scenario: Scenario,
+    monitor: MonitorConfig | None = None,
+) -> StatusTap:
+    """``scenario`` on the embedded bus (a channel of its own), every frame in the tap."""
+    tap = StatusTap()
+    build_and_run(
+        system,
+        designs,
+        thresholds,
+        scenario,
+        monitor=monitor,
+        listeners=[tap],
+        channel=f"tap-{threading.get_ident()}-{id(tap)}",
+    )
+    return tap

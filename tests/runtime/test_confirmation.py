@@ -7,15 +7,12 @@ written for these tests.
 
 from __future__ import annotations
 
-import threading
-
 import pytest
-from status_tap import StatusTap
+from status_tap import fault_episodes, tapped_run
 
 from gateway.fdi.monitor import MonitorConfig
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
-from gateway.runtime.rig import build_and_run
 from gateway.sim.scenario import FaultSpec, Scenario
 from gateway.synthesis.design import FilterDesign
 
@@ -30,43 +27,14 @@ STEP_THAT_ENDS = Scenario(
 )
 
 
-def _run(
-    system: SystemConfig,
-    designs: dict[int, FilterDesign],
-    thresholds: Thresholds,
-    scenario: Scenario,
-    monitor: MonitorConfig | None = None,
-) -> StatusTap:
-    tap = StatusTap()
-    build_and_run(
-        system,
-        designs,
-        thresholds,
-        scenario,
-        monitor=monitor,
-        listeners=[tap],
-        channel=f"confirm-{threading.get_ident()}-{id(tap)}",
-    )
-    return tap
-
-
-def _fault_episodes(history: list[tuple[int, str, bool]]) -> int:
-    """How many times the verdict went to FAULT."""
-    episodes, before = 0, None
-    for _, state, _ in history:
-        episodes += state == "FAULT" and before != "FAULT"
-        before = state
-    return episodes
-
-
 def test_a_jam_is_one_fault_held_while_it_lasts(
     system: SystemConfig, designs: dict[int, FilterDesign], thresholds: Thresholds
 ) -> None:
-    tap = _run(system, designs, thresholds, JAM)
+    tap = tapped_run(system, designs, thresholds, JAM)
     onset = round(2.0 / system.frame_period)
     for gateway in system.agent_ids:
         h = tap.history(gateway, 3)
-        assert _fault_episodes(h) == 1, gateway
+        assert fault_episodes(h) == 1, gateway
         first = next(c for c, s, _ in h if s == "FAULT")
         assert onset <= first < onset + 100, (gateway, first)
         assert all(s == "FAULT" for c, s, _ in h if c >= first), gateway
@@ -75,16 +43,16 @@ def test_a_jam_is_one_fault_held_while_it_lasts(
         assert any(held) and not all(held), gateway
         # The other agents stay OK.
         for other in (1, 2):
-            assert _fault_episodes(tap.history(gateway, other)) == 0, (gateway, other)
+            assert fault_episodes(tap.history(gateway, other)) == 0, (gateway, other)
 
 
 def test_without_confirmation_the_same_jam_flickers(
     system: SystemConfig, designs: dict[int, FilterDesign], thresholds: Thresholds
 ) -> None:
-    tap = _run(system, designs, thresholds, JAM, MonitorConfig(heal_seconds=0.0))
+    tap = tapped_run(system, designs, thresholds, JAM, MonitorConfig(heal_seconds=0.0))
     for gateway in system.agent_ids:
         h = tap.history(gateway, 3)
-        assert _fault_episodes(h) > 5, gateway
+        assert fault_episodes(h) > 5, gateway
         # heal 0: the verdict is the per-cycle decision.
         assert all((s == "FAULT") == failed for _, s, failed in h), gateway
 
@@ -97,12 +65,12 @@ def test_a_fault_that_ends_heals_after_the_heal_time(
     heal_seconds: float,
 ) -> None:
     monitor = MonitorConfig(heal_seconds=heal_seconds)
-    tap = _run(system, designs, thresholds, STEP_THAT_ENDS, monitor)
+    tap = tapped_run(system, designs, thresholds, STEP_THAT_ENDS, monitor)
     heal = round(heal_seconds / system.frame_period)
     end = round(3.0 / system.frame_period)
     for gateway in system.agent_ids:
         h = tap.history(gateway, 1)
-        assert _fault_episodes(h) == 1, gateway
+        assert fault_episodes(h) == 1, gateway
         last_failed = max(c for c, _, failed in h if failed)
         healed = next(c for c, s, _ in h if s == "OK" and c > end)
         # The decision clears within ~50 cycles of the end; the verdict heal cycles later.

@@ -4,17 +4,15 @@ with cantools from the GW_Status frames, for scenarios written for these tests."
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
-from status_tap import StatusTap
+from status_tap import fault_episodes, tapped_run
 
 from gateway.cli import main
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
-from gateway.runtime.rig import build_and_run
 from gateway.sim.scenario import FaultSpec, Scenario
 from gateway.store.artifacts import load_thresholds, save_thresholds
 from gateway.synthesis.design import FilterDesign
@@ -33,34 +31,8 @@ def _step(size: float) -> Scenario:
     )
 
 
-def _run(
-    system: SystemConfig,
-    designs: dict[int, FilterDesign],
-    thresholds: Thresholds,
-    scenario: Scenario,
-) -> StatusTap:
-    tap = StatusTap()
-    build_and_run(
-        system,
-        designs,
-        thresholds,
-        scenario,
-        listeners=[tap],
-        channel=f"cusum-{threading.get_ident()}-{id(tap)}",
-    )
-    return tap
-
-
 def _first_fault(history: list[tuple[int, str, bool]]) -> int | None:
     return next((c for c, s, _ in history if s == "FAULT"), None)
-
-
-def _fault_episodes(history: list[tuple[int, str, bool]]) -> int:
-    episodes, before = 0, None
-    for _, state, _ in history:
-        episodes += state == "FAULT" and before != "FAULT"
-        before = state
-    return episodes
 
 
 def test_the_thresholds_file_keeps_the_sequential_test(
@@ -89,16 +61,16 @@ def test_the_thresholds_file_keeps_the_sequential_test(
 def test_a_jam_is_one_fault_held_while_it_lasts(
     system: SystemConfig, designs: dict[int, FilterDesign], cusum_thresholds: Thresholds
 ) -> None:
-    tap = _run(system, designs, cusum_thresholds, JAM)
+    tap = tapped_run(system, designs, cusum_thresholds, JAM)
     onset = round(2.0 / system.frame_period)
     for gateway in system.agent_ids:
         h = tap.history(gateway, 3)
-        assert _fault_episodes(h) == 1, gateway
+        assert fault_episodes(h) == 1, gateway
         first = _first_fault(h)
         assert first is not None and onset <= first < onset + 300, (gateway, first)
         assert all(s == "FAULT" for c, s, _ in h if c >= first), gateway
         for other in (1, 2):
-            assert _fault_episodes(tap.history(gateway, other)) == 0, (gateway, other)
+            assert fault_episodes(tap.history(gateway, other)) == 0, (gateway, other)
 
 
 def test_the_sequential_test_finds_a_small_step_the_bands_miss(
@@ -111,15 +83,15 @@ def test_the_sequential_test_finds_a_small_step_the_bands_miss(
     found by the CUSUM, by every gateway, and blamed on agent 1 only."""
     scenario = _step(0.02)
     onset = round(2.0 / system.frame_period)
-    with_bands = _run(system, designs, thresholds, scenario)
-    with_cusum = _run(system, designs, cusum_thresholds, scenario)
+    with_bands = tapped_run(system, designs, thresholds, scenario)
+    with_cusum = tapped_run(system, designs, cusum_thresholds, scenario)
     assert thresholds.decision() == "each residual against its band, 3 of 5 cycles"
     for gateway in system.agent_ids:
         assert _first_fault(with_bands.history(gateway, 1)) is None, gateway
         first = _first_fault(with_cusum.history(gateway, 1))
         assert first is not None and onset <= first < onset + 2_000, (gateway, first)
         for other in (2, 3):
-            assert _fault_episodes(with_cusum.history(gateway, other)) == 0, (gateway, other)
+            assert fault_episodes(with_cusum.history(gateway, other)) == 0, (gateway, other)
 
 
 def test_calibrate_cli_writes_the_sequential_test(
@@ -145,4 +117,4 @@ def test_calibrate_cli_refuses_bad_shifts(capsys: pytest.CaptureFixture[str], sh
     with pytest.raises(SystemExit) as exc:
         main(["calibrate", "--decision", "cusum", "--cusum-shifts", shifts])
     assert exc.value.code == 2
-    assert "expected residual shifts > 0 separated by commas" in capsys.readouterr().err
+    assert "expected comma-separated numbers > 0, e.g. 0.01,0.03,0.1" in capsys.readouterr().err
