@@ -14,8 +14,8 @@ disturbance: gaussian
 persistence: 3/5
 seeds:
   faults: {first: 1, count: 30}
-  calibration: {first: 1000, count: 180, duration: 61.0}
-  validation: {first: 5000, count: 480, duration: 61.0}
+  calibration: {first: 1000, count: 1440, duration: 61.0}  # 24 h
+  validation: {first: 5000, count: 1440, duration: 61.0}  # 24 h
 methods: [discrete, paper, bit, kalman, cusum]
 paper: {alpha: 0.01, phi: 5.0e+6}
 faults:

@@ -6,9 +6,10 @@ name: three
 description: >-
   Three heterogeneous aileron actuators (Cao et al. 2022, Section 5), every agent monitoring
   the other two. Fault runs are 20 s long (fault from 5 s to the end). Every method is
-  calibrated to the same false-alarm target, 1 alarm per fault-free hour, on 3 h of
-  calibration runs (180 runs of 60 s after the 1 s warm-up), and its false-alarm rate is
-  then measured on 8 h of other seeds. The disturbance is band-limited Gaussian noise with
+  calibrated to the same false-alarm target, 1 alarm per fault-free hour (a third per
+  agent), on 24 h of calibration runs (1,440 runs of 60 s after the 1 s warm-up, of which
+  only the highest cycles are kept), and its false-alarm rate is then measured on 24 h of
+  other seeds, at that target and at targets from 1/8 to 8 per hour. The disturbance is band-limited Gaussian noise with
   sigma = d_max / 3, not clipped at d_max: the clip of the scenarios is an atom that a
   one-step innovation test reads (see campaigns/three_clipped.yaml).
 system: paper            # a preset of the package (gateway/presets/paper.yaml) or a path
@@ -20,8 +21,8 @@ disturbance: gaussian    # not clipped at d_max (clipped: as the scenarios, boun
 persistence: 3/5         # alarm when 3 of the last 5 cycles exceed, for every method
 seeds:
   faults: {first: 1, count: 30}
-  calibration: {first: 1000, count: 180, duration: 61.0}
-  validation: {first: 5000, count: 480, duration: 61.0}
+  calibration: {first: 1000, count: 1440, duration: 61.0}  # 24 h
+  validation: {first: 5000, count: 1440, duration: 61.0}  # 24 h
 methods: [discrete, paper, bit, kalman, cusum]
 paper: {alpha: 0.01, phi: 5.0e+6}   # alpha = 0.1 is rejected by verification; 0.01 solves
 faults:

@@ -19,8 +19,8 @@ disturbance: clipped     # as the scenarios: |d| <= d_max, 0.3 % of the cycles o
 persistence: 3/5         # alarm when 3 of the last 5 cycles exceed, for every method
 seeds:
   faults: {first: 1, count: 30}
-  calibration: {first: 1000, count: 180, duration: 61.0}
-  validation: {first: 5000, count: 480, duration: 61.0}
+  calibration: {first: 1000, count: 1440, duration: 61.0}  # 24 h
+  validation: {first: 5000, count: 1440, duration: 61.0}  # 24 h
 methods: [discrete, paper, bit, kalman, cusum]
 paper: {alpha: 0.01, phi: 5.0e+6}   # alpha = 0.1 is rejected by verification; 0.01 solves
 faults:

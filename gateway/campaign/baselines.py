@@ -28,7 +28,7 @@ No I/O here: numpy and scipy only, vectorised over runs (one Python loop over cy
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -256,6 +256,23 @@ class SequentialDetector:
     def statistic(self, r: FloatArray) -> FloatArray:
         """The statistic of the deployed residuals ``r`` ``(cycles, runs, agents)``."""
         return statistic_after(self.whitening, self.settings.shifts, r, self.warmup_cycles)
+
+
+def residuals_by_method(dets: Sequence[Detector], record: Record) -> dict[str, FloatArray]:
+    """Every detector's residual of ``record``, by name; the deployed filter's residual is
+    computed once for the deployed method and the CUSUM bank on it."""
+    out: dict[str, FloatArray] = {}
+    deployed: dict[int, FloatArray] = {}  # by the designs' identity
+    for det in dets:
+        if isinstance(det, DeployedFilter | SequentialDetector):
+            key = id(det.designs)
+            if key not in deployed:
+                deployed[key] = _filter_residuals(det.designs, record)
+            r = deployed[key]
+            out[det.name] = r if isinstance(det, DeployedFilter) else det.statistic(r)
+        else:
+            out[det.name] = det.residuals(record)
+    return out
 
 
 # --- thresholds and alarms, the same for every method -------------------------------------------

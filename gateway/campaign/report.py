@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from gateway.campaign.fa_target import allowed_alarms
+from gateway.campaign.fa_target import TARGET_RATIOS, allowed_alarms
 from gateway.campaign.metrics import (
     NONE,
     FalseAlarmRate,
@@ -138,7 +138,8 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
             }
         cal = run.calibration["methods"][m]
         summary["methods"][m] = {
-            "calibration": {key: v for key, v in cal.items() if key not in ("upper", "lower")},
+            "calibration": _without_bands(cal),
+            "curves": _curves(campaign, run, m),
             "false_alarms": None
             if fa is None
             else {
@@ -169,6 +170,70 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
     if run.lorden is not None:
         summary["lorden"] = dict(run.lorden) | {"ratios": _lorden_ratios(summary, run.lorden)}
     return summary
+
+
+def _without_bands(cal: Mapping[str, Any]) -> dict[str, Any]:
+    """A method's calibration entry without its bands (they are in ``calibration.json``)."""
+    out = {key: v for key, v in cal.items() if key not in ("upper", "lower", "sweep")}
+    if "sweep" in cal:
+        out["sweep"] = [
+            {key: v for key, v in level.items() if key not in ("upper", "lower")}
+            for level in cal["sweep"]
+        ]
+    return out
+
+
+def _curves(campaign: Campaign, run: CampaignRun, method: str) -> list[dict[str, Any]] | None:
+    """At each swept false-alarm target (``run.ratios``): the validated false alarms and, per
+    fault kind and size (all faulty agents), the detection rate and mean/p95 delay. None with
+    the sup/inf rule (one level only)."""
+    if campaign.false_alarm_target is None:
+        return None
+    curves = []
+    for li, ratio in enumerate(run.ratios):
+        count, hours = 0, 0.0
+        delays: dict[tuple[str, float], list[float | None]] = {}
+        for res in run.results:
+            entry = res["methods"].get(method)
+            if entry is None:
+                continue
+            if res["unit"]["kind"] == "validation":
+                count += sum(entry["false_alarms_by_level"][li])
+                hours += entry["hours"]
+            elif res["unit"]["kind"] == "fault":
+                key = (res["unit"]["fault"][1], res["family_size"])
+                delays.setdefault(key, []).extend(entry["delays_by_level"][li])
+        cells: dict[str, dict[str, Any]] = {}
+        for family in campaign.faults:
+            for size in family.sizes:
+                rows = [
+                    RunOutcome(None if d is None else 0.0, d, (), False)
+                    for d in delays.get((family.kind, size), [])
+                ]
+                mean, p95 = delay_stats(rows)
+                cells.setdefault(family.kind, {})[repr(size)] = {
+                    "runs": len(rows),
+                    "detection_rate": detection_rate(rows),
+                    "mean_delay": mean,
+                    "p95_delay": p95,
+                }
+        fa = FalseAlarmRate(count, hours) if hours > 0 else None
+        curves.append(
+            {
+                "ratio": ratio,
+                "target": campaign.false_alarm_target * ratio,
+                "false_alarms": None
+                if fa is None
+                else {
+                    "count": fa.count,
+                    "hours": fa.hours,
+                    "per_hour": fa.per_hour,
+                    "upper95_per_hour": fa.upper95,
+                },
+                "kinds": cells,
+            }
+        )
+    return curves
 
 
 def _lorden_ratios(summary: Mapping[str, Any], lorden: Mapping[str, Any]) -> dict[str, Any]:
@@ -224,7 +289,7 @@ def _size(v: float | None) -> str:
     return "none" if v is None else f"{v:g}"
 
 
-def threshold_rule(campaign: Campaign) -> str:
+def threshold_rule(campaign: Campaign, agents: int) -> str:
     """One sentence: how every method's bands were set."""
     if campaign.false_alarm_target is None:
         return (
@@ -232,14 +297,18 @@ def threshold_rule(campaign: Campaign) -> str:
             f" {campaign.warmup:g} s warm-up, widened by {campaign.margin:.0%} of the half-band."
         )
     hours = campaign.calibration_hours()
+    target = campaign.false_alarm_target
     return (
-        f"Every method calibrated to the same false-alarm target,"
-        f" {campaign.false_alarm_target:g} alarm(s) per fault-free hour (any agent): on the"
-        f" {hours:.3g} h of calibration runs (after a {campaign.warmup:g} s warm-up) its bands"
-        f" (its sup/inf band about the band's centre, or its sup for the one-sided Kalman"
-        f" and CUSUM statistics, scaled by one level per method) are the narrowest that raise"
-        f" at most {allowed_alarms(campaign.false_alarm_target, hours)} alarms"
-        " (`gateway/campaign/fa_target.py`)."
+        f"Every method calibrated to the same false-alarm target, {target:g} alarm(s) per"
+        f" fault-free hour (all agents together), each agent taking an equal share: on the"
+        f" {hours:.3g} h of calibration runs (after a {campaign.warmup:g} s warm-up) each"
+        " agent's band (its sup/inf band on the first calibration runs about that band's"
+        " centre, or its sup for the one-sided Kalman and CUSUM statistics, scaled by a level"
+        " of the agent's own) is the narrowest that raises at most"
+        f" {allowed_alarms(target, hours, agents)} alarms (`gateway/campaign/fa_target.py`)."
+        " The level is also swept over the targets"
+        f" {', '.join(f'{target * r:g}' for r in TARGET_RATIOS)} per hour for the"
+        " detection-against-false-alarm curves."
     )
 
 
@@ -309,7 +378,7 @@ def markdown(
             if campaign.disturbance == "clipped"
             else " Disturbance: band-limited Gaussian noise, σ = d_max / 3, not clipped."
         ),
-        threshold_rule(campaign)
+        threshold_rule(campaign, len(agent_ids))
         + f" Alarm when {campaign.persistence.k} of the last {campaign.persistence.n} cycles"
         " exceed. Methods: " + ", ".join(f"`{m}` ({METHOD_TITLES[m]})" for m in methods) + ".",
         "",
@@ -383,8 +452,10 @@ def markdown(
         "## False alarms",
         "",
         "Calibration: the alarms each method's final bands raise on the calibration runs (the"
-        " ones the bands were fitted to) and its level (1 = the calibration sup/inf band)."
-        " Validation: fault-free runs on other seeds, which the bands have not seen.",
+        " ones the bands were fitted to), of those each agent was allowed, and each agent's"
+        " level (1 = the sup/inf band of the first calibration runs; `*`: at the floor of the"
+        " kept exceedances, see the notes). Validation: fault-free runs on other seeds, which"
+        " the bands have not seen; the ratio is the validated rate over the target.",
         "",
     ]
     rows = []
@@ -393,31 +464,40 @@ def markdown(
         if fa is None:
             continue
         cal = ms["calibration"]
-        cal_text = (
-            "-"
-            if "alarms" not in cal
-            else f"{cal['alarms']} of {cal['allowed']} allowed in {cal['hours']:.3g} h"
-        )
+        levels = "-"
+        cal_text = "-"
+        if "alarms" in cal:
+            cal_text = (
+                f"{cal['alarms']} ({', '.join(str(n) for n in cal['alarms_per_agent'])}; each"
+                f" ≤ {cal['allowed']}) in {cal['hours']:.3g} h"
+            )
+            levels = ", ".join(
+                f"{v:.4g}{'*' if low else ''}"
+                for v, low in zip(cal["level"], cal["at_floor"], strict=True)
+            )
+        target = campaign.false_alarm_target
         rows.append(
             [
                 m,
-                "-" if "level" not in cal else f"{cal['level']:.4g}",
+                levels,
                 cal_text,
                 str(fa["count"]),
                 f"{fa['hours']:.3g}",
                 f"{fa['per_hour']:.3g}",
                 f"{fa['upper95_per_hour']:.3g}",
+                "-" if target is None else f"{fa['per_hour'] / target:.2f}",
                 ", ".join(f"{j}: {n}" for j, n in fa["per_agent"].items()),
             ]
         )
     headers = [
         "method",
-        "level",
+        "level per agent",
         "calibration alarms",
         "validation alarms",
         "hours",
         "per hour",
         "95 % bound",
+        "over target",
         "per agent",
     ]
     parts += [
@@ -439,6 +519,7 @@ def markdown(
         parts += [f"`{m}`:", "", _md_table(["true \\ blamed", *cols], rows), ""]
     parts += confusion_by_size_section(campaign, summary, agent_ids)
     parts += lorden_section(summary)
+    parts += curves_section(campaign, summary)
     if figures:
         parts += ["## Figures", "", *[f"![{p.stem}]({p.name})" for p in figures], ""]
     parts += [
@@ -455,6 +536,52 @@ def markdown(
         "",
     ]
     return "\n".join(parts)
+
+
+def curves_section(campaign: Campaign, summary: Mapping[str, Any]) -> list[str]:
+    """Per fault kind: every method's detection and delay at each swept false-alarm target,
+    against the false-alarm rate measured on the validation runs."""
+    methods = {m: ms["curves"] for m, ms in summary["methods"].items() if ms.get("curves")}
+    if not methods:
+        return []
+    parts = [
+        "## Detection against validated false alarms",
+        "",
+        "Each method's bands set again at each target of the sweep (the same calibration runs),"
+        " then rated on the same validation and fault runs: the validated false alarms per"
+        " hour (exact one-sided 95 % bound) against the detection rate and the mean / p95"
+        " delay (s, of the detected runs), over all faulty agents. The methods are compared at"
+        " an equal false-alarm rate by reading across the rows whose validated rates match.",
+        "",
+    ]
+    for family in campaign.faults:
+        headers = [
+            "method",
+            "target /h",
+            "validated FA/h",
+            *[f"{size_label(family.kind, s)}: detected · mean · p95" for s in family.sizes],
+        ]
+        rows = []
+        for m, curves in methods.items():
+            for point in curves:
+                fa = point["false_alarms"]
+                cells = point["kinds"][family.kind]
+                rows.append(
+                    [
+                        m,
+                        f"{point['target']:g}",
+                        "-"
+                        if fa is None
+                        else f"{fa['per_hour']:.3g} (≤ {fa['upper95_per_hour']:.3g})",
+                        *[
+                            f"{_pct(c['detection_rate'])} · {_sec(c['mean_delay'])} ·"
+                            f" {_sec(c['p95_delay'])}"
+                            for c in (cells[repr(s)] for s in family.sizes)
+                        ],
+                    ]
+                )
+        parts += [f"### {family.kind}", "", _md_table(headers, rows), ""]
+    return parts
 
 
 def lorden_section(summary: Mapping[str, Any]) -> list[str]:
@@ -679,6 +806,73 @@ def figures(
     plt.close(fig)
     for m in methods:
         paths.append(_confusion_by_size_figure(plt, campaign, summary, m, agent_ids, out))
+    paths += _curve_figures(plt, campaign, summary, out)
+    return paths
+
+
+CURVE_FIGURES = (
+    ("detection_rate", "detection_vs_false_alarms.png", "detected [% of runs]"),
+    ("p95_delay", "delay_vs_false_alarms.png", "p95 delay of detected runs [s]"),
+)
+
+
+def _curve_figures(
+    plt: Any, campaign: Campaign, summary: Mapping[str, Any], out: Path
+) -> list[Path]:
+    """Detection rate, and p95 delay, against the validated false-alarm rate: one panel per
+    fault kind (a row) and size (a column), one line per method (the level swept)."""
+    methods = {m: ms["curves"] for m, ms in summary["methods"].items() if ms.get("curves")}
+    if not methods:
+        return []
+    families = campaign.faults
+    ncols = max(len(f.sizes) for f in families)
+    target = campaign.false_alarm_target
+    paths = []
+    for field_name, filename, ylabel in CURVE_FIGURES:
+        fig, axes = plt.subplots(
+            len(families),
+            ncols,
+            figsize=(3.2 * ncols, 2.4 * len(families) + 0.8),
+            squeeze=False,
+            layout="constrained",
+        )
+        for r, family in enumerate(families):
+            for c in range(ncols):
+                ax = axes[r][c]
+                if c >= len(family.sizes):
+                    ax.axis("off")
+                    continue
+                size = family.sizes[c]
+                for m, curves in methods.items():
+                    xs, ys = [], []
+                    for point in curves:
+                        fa, cell = point["false_alarms"], point["kinds"][family.kind][repr(size)]
+                        v = cell[field_name]
+                        if fa is None or v is None or fa["per_hour"] <= 0 or math.isnan(v):
+                            continue
+                        xs.append(fa["per_hour"])
+                        ys.append(100.0 * v if field_name == "detection_rate" else v)
+                    if xs:
+                        ax.plot(xs, ys, marker="o", markersize=3, label=m)
+                if target is not None:
+                    ax.axvline(target, color="grey", linestyle=":", linewidth=1)
+                ax.set_xscale("log")
+                if field_name == "detection_rate":
+                    ax.set_ylim(-3, 103)
+                ax.set_title(size_label(family.kind, size), fontsize=7)
+                ax.tick_params(labelsize=6)
+                ax.grid(alpha=0.3)
+        handles, labels = axes[0][0].get_legend_handles_labels()
+        if handles:
+            fig.legend(handles, labels, loc="outside upper right", fontsize=7, ncols=len(labels))
+        fig.supxlabel("validated false alarms per fault-free hour (level swept)", fontsize=8)
+        fig.supylabel(ylabel, fontsize=8)
+        fig.suptitle(
+            f"{ylabel} against validated false alarms, per fault kind and size", fontsize=9
+        )
+        paths.append(out / filename)
+        fig.savefig(paths[-1], dpi=90)
+        plt.close(fig)
     return paths
 
 

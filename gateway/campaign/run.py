@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,14 +31,22 @@ from gateway.campaign.baselines import (
     Record,
     SequentialDetector,
     alarm_states,
-    calibrate_bands,
+    residuals_by_method,
 )
-from gateway.campaign.fa_target import alarm_count, allowed_alarms, bands_at, level_for, normalise
+from gateway.campaign.fa_target import (
+    BUDGET,
+    FLOOR,
+    TARGET_RATIOS,
+    Exceedances,
+    Scale,
+    allowed_alarms,
+    level_for,
+)
 from gateway.campaign.metrics import alarm_onsets, fault_outcomes, lorden_bounds
 from gateway.campaign.spec import (
     Campaign,
     Unit,
-    calibration_unit,
+    calibration_units,
     check_size,
     full_scale,
     monitored_agents,
@@ -57,6 +65,8 @@ from gateway.store.artifacts import (
     make_design,
     output_dir,
     save_designs,
+    whitening_from_dict,
+    whitening_to_dict,
     write_json,
 )
 from gateway.synthesis.design import FilterDesign
@@ -76,7 +86,9 @@ class UnitContext:
     margin: float
     persistence: Persistence
     false_alarm_target: float | None = None
-    bands: Mapping[str, Bands] | None = None  # None: this is the calibration context
+    scales: Mapping[str, Scale] | None = None  # the target rule's normalisation, per method
+    # One Bands per swept level (:attr:`ratios`); None: this is the calibration context.
+    bands: Mapping[str, tuple[Bands, ...]] | None = None
     cusum: CusumSettings = field(default_factory=CusumSettings)
     whitening: Whitening | None = None  # None: no cusum method
 
@@ -87,10 +99,11 @@ class UnitContext:
         system: SystemConfig,
         discrete: Mapping[int, FilterDesign],
         paper: Mapping[int, FilterDesign] | None,
-        whitening: Whitening | None = None,
+        reference: Reference | None = None,
     ) -> UnitContext:
         """The calibration context of ``campaign`` (``paper`` dropped when it has no design,
-        ``cusum`` when it has no whitening)."""
+        ``cusum`` when the reference has no whitening)."""
+        whitening = None if reference is None else reference.whitening
         dropped = {"paper"} if paper is None else set()
         if whitening is None:
             dropped.add("cusum")
@@ -103,9 +116,20 @@ class UnitContext:
             margin=campaign.margin,
             persistence=campaign.persistence,
             false_alarm_target=campaign.false_alarm_target,
+            scales=None if reference is None else reference.scales,
             cusum=campaign.cusum,
             whitening=whitening,
         )
+
+    @property
+    def ratios(self) -> tuple[float, ...]:
+        """The swept false-alarm targets over the campaign's (only 1 with the sup/inf rule)."""
+        return (1.0,) if self.false_alarm_target is None else TARGET_RATIOS
+
+    @property
+    def main(self) -> int:
+        """Index of the campaign's own target in :attr:`ratios`."""
+        return self.ratios.index(1.0)
 
     def fingerprint(self) -> str:
         designs: dict[str, Any] = {
@@ -115,14 +139,18 @@ class UnitContext:
             designs["paper"] = {str(i): design_fingerprint(d) for i, d in self.paper.items()}
         bands = None
         if self.bands is not None:
-            bands = {m: [b.upper.tolist(), b.lower.tolist()] for m, b in sorted(self.bands.items())}
+            bands = {
+                m: [[b.upper.tolist(), b.lower.tolist()] for b in levels]
+                for m, levels in sorted(self.bands.items())
+            }
+        scales = None
+        if self.scales is not None:
+            scales = {m: s.to_dict() for m, s in sorted(self.scales.items())}
         sequential = None
         if self.whitening is not None:
-            w = self.whitening
             sequential = {
-                "order": self.cusum.order,
                 "shifts": list(self.cusum.shifts),
-                "whitening": [w.mean.tolist(), w.ar.tolist(), w.sigma.tolist()],
+                "whitening": whitening_to_dict(self.whitening),
             }
         return stable_hash(
             {
@@ -134,7 +162,9 @@ class UnitContext:
                 "margin": self.margin,
                 "false_alarm_target": self.false_alarm_target,
                 "persistence": [self.persistence.k, self.persistence.n],
+                "scales": scales,
                 "bands": bands,
+                "exceedances": [FLOOR, BUDGET],
             }
         )
 
@@ -171,75 +201,87 @@ def _records(unit: Unit, system: SystemConfig) -> Iterator[Record]:
 
 
 def _calibrate(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
-    """Every method's bands from the calibration runs, by the campaign's threshold rule."""
+    """One batch of calibration runs: every method's sup and inf per agent and, with a
+    false-alarm target, its exceedances per agent (:class:`Exceedances`) on its scale."""
     warm = round(ctx.warmup / ctx.system.frame_period)
     dets = detectors(ctx)
-    chunks: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
+    sup: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
+    inf: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
+    parts: dict[str, list[list[Exceedances]]] = {d.name: [] for d in dets}
     for record in _records(unit, ctx.system):
-        for det in dets:
-            chunks[det.name].append(det.residuals(record)[warm:])
-    hours = unit.hours(ctx.warmup)
+        for name, full in residuals_by_method(dets, record).items():
+            r = full[warm:]
+            sup[name].append(r.max(axis=(0, 1)))
+            inf[name].append(r.min(axis=(0, 1)))
+            if ctx.scales is not None:
+                e = ctx.scales[name].normalise(r)
+                parts[name].append(
+                    [Exceedances.of(e[:, :, c], ctx.persistence) for c in range(e.shape[2])]
+                )
     methods: dict[str, Any] = {}
     for det in dets:
-        residuals = chunks.pop(det.name)
-        if ctx.false_alarm_target is None:
-            b = calibrate_bands(np.concatenate(residuals, axis=1), 0, ctx.margin)
-            methods[det.name] = {"upper": b.upper.tolist(), "lower": b.lower.tolist()}
-            continue
-        norm = normalise(residuals, ctx.persistence, one_sided=det.one_sided)
-        del residuals
-        allowed = allowed_alarms(ctx.false_alarm_target, hours)
-        level = level_for(norm, allowed)
-        upper, lower = bands_at(norm, level)
-        per_agent = [alarm_count(norm.e[a], level, ctx.persistence) for a in range(len(upper))]
-        methods[det.name] = {
-            "upper": upper.tolist(),
-            "lower": lower.tolist(),
-            "level": level,
-            "allowed": allowed,
-            "alarms": sum(per_agent),
-            "alarms_per_agent": per_agent,
-            "hours": hours,
+        entry: dict[str, Any] = {
+            "sup": np.max(sup[det.name], axis=0).tolist(),
+            "inf": np.min(inf[det.name], axis=0).tolist(),
         }
+        if parts[det.name]:
+            by_agent = zip(*parts[det.name], strict=True)
+            entry["exceedances"] = [Exceedances.merge(p).to_dict() for p in by_agent]
+        methods[det.name] = entry
     return {"unit": unit.key(), "label": unit.label, "family_size": None, "methods": methods}
 
 
 def run_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
-    """Simulate the unit's runs once and rate every method on them (JSON-ready result)."""
+    """Simulate the unit's runs once and rate every method on them at every swept level
+    (JSON-ready result; the campaign's own level also gives whom each run blamed)."""
     if unit.kind == "calibration":
         return _calibrate(unit, ctx)
     assert ctx.bands is not None
     warm = round(ctx.warmup / ctx.system.frame_period)
     dets = detectors(ctx)
-    false_alarms: dict[str, list[int]] = {d.name: [0] * len(ctx.system.agent_ids) for d in dets}
+    agents = len(ctx.system.agent_ids)
+    levels = range(len(ctx.ratios))
+    false_alarms: dict[str, list[list[int]]] = {
+        d.name: [[0] * agents for _ in levels] for d in dets
+    }
     runs: dict[str, list[dict[str, Any]]] = {d.name: [] for d in dets}
+    delays: dict[str, list[list[float | None]]] = {d.name: [[] for _ in levels] for d in dets}
     before_onset: dict[str, int] = {d.name: 0 for d in dets}
     for record in _records(unit, ctx.system):
         t = record.t
-        for det in dets:
-            alarm = alarm_states(det.residuals(record), ctx.bands[det.name], warm, ctx.persistence)
-            if unit.fault is None:
-                counts = [alarm_onsets(alarm[:, :, c]) for c in range(alarm.shape[2])]
-                false_alarms[det.name] = [
-                    a + b for a, b in zip(false_alarms[det.name], counts, strict=True)
+        for name, r in residuals_by_method(dets, record).items():
+            for li in levels:
+                alarm = alarm_states(r, ctx.bands[name][li], warm, ctx.persistence)
+                if unit.fault is None:
+                    counts = [alarm_onsets(alarm[:, :, c]) for c in range(agents)]
+                    false_alarms[name][li] = [
+                        a + b for a, b in zip(false_alarms[name][li], counts, strict=True)
+                    ]
+                    continue
+                f = unit.fault
+                rows = fault_outcomes(t, alarm, record.agent_ids, f.agent, f.onset, f.end)
+                delays[name][li] += [o.delay for o in rows]
+                if li != ctx.main:
+                    continue
+                runs[name] += [
+                    {"detected_at": o.detected_at, "delay": o.delay, "blamed": list(o.blamed)}
+                    for o in rows
                 ]
-                continue
-            f = unit.fault
-            rows = fault_outcomes(t, alarm, record.agent_ids, f.agent, f.onset, f.end)
-            runs[det.name] += [
-                {"detected_at": o.detected_at, "delay": o.delay, "blamed": list(o.blamed)}
-                for o in rows
-            ]
-            before_onset[det.name] += alarm_onsets(alarm[t < f.onset])
+                before_onset[name] += alarm_onsets(alarm[t < f.onset])
     methods: dict[str, Any] = {}
     for det in dets:
         if unit.fault is None:
             methods[det.name] = {
-                "false_alarms": false_alarms[det.name],
+                "false_alarms": false_alarms[det.name][ctx.main],
+                "false_alarms_by_level": false_alarms[det.name],
                 "hours": unit.hours(ctx.warmup),
             }
         else:
-            methods[det.name] = {"runs": runs[det.name], "before_onset": before_onset[det.name]}
+            methods[det.name] = {
+                "runs": runs[det.name],
+                "before_onset": before_onset[det.name],
+                "delays_by_level": delays[det.name],
+            }
     return {
         "unit": unit.key(),
         "label": unit.label,
@@ -260,52 +302,148 @@ class CampaignRun:
     complete: bool = True
     whitening: Whitening | None = None  # the cusum method's, when it ran
     lorden: dict[str, Any] | None = None  # metrics.lorden_bounds (target rule and cusum)
+    ratios: tuple[float, ...] = (1.0,)  # the swept false-alarm targets over the campaign's
 
 
-WHITENING_RUNS = BATCH_RUNS  # the first calibration seeds, fault-free: the whitening's fit
+REFERENCE_RUNS = BATCH_RUNS
+"""The first calibration seeds, fault-free: the cusum whitening's fit and every method's scale."""
 
 
-def _whitening(
+@dataclass(frozen=True, slots=True)
+class Reference:
+    """What the calibration is measured against, from the first :data:`REFERENCE_RUNS`
+    calibration runs: the cusum whitening (None without cusum) and each method's scale."""
+
+    whitening: Whitening | None
+    scales: dict[str, Scale]
+
+
+def _reference(
     campaign: Campaign,
     system: SystemConfig,
     discrete: Mapping[int, FilterDesign],
+    paper: Mapping[int, FilterDesign] | None,
     out: Path,
     note: Note,
-) -> Whitening | None:
-    """The cusum method's whitening of the deployed residuals, fitted on the first
-    :data:`WHITENING_RUNS` calibration runs (kept in ``<out>/whitening.json`` with what it
-    was fitted for, and refitted when that changed). None when the campaign has no cusum."""
-    if "cusum" not in campaign.methods:
-        return None
+) -> Reference:
+    """The campaign's :class:`Reference`, kept in ``<out>/reference.json`` with what it was
+    computed for (and recomputed when that changed)."""
     unit = Unit(
         "calibration",
-        campaign.calibration.seeds[:WHITENING_RUNS],
+        campaign.calibration.seeds[:REFERENCE_RUNS],
         campaign.calibration.duration,
         disturbance=campaign.disturbance,
     )
+    designs = {"discrete": {str(i): design_fingerprint(d) for i, d in sorted(discrete.items())}}
+    if paper is not None:
+        designs["paper"] = {str(i): design_fingerprint(d) for i, d in sorted(paper.items())}
     key = {
         "model_hash": system.model_hash,
-        "designs": {str(i): design_fingerprint(d) for i, d in sorted(discrete.items())},
+        "designs": designs,
+        "methods": list(campaign.methods),
         "unit": unit.key(),
         "warmup": campaign.warmup,
-        "order": campaign.cusum.order,
+        "order": campaign.cusum.order if "cusum" in campaign.methods else None,
     }
-    path = out / "whitening.json"
+    path = out / "reference.json"
     if path.exists():
         data = json.loads(path.read_text(encoding="utf-8"))
         if data.get("key") == key:
-            return Whitening(np.array(data["mean"]), np.array(data["ar"]), np.array(data["sigma"]))
+            w = None if data["whitening"] is None else whitening_from_dict(data["whitening"])
+            scales = {m: Scale.from_dict(v) for m, v in data["scales"].items()}
+            return Reference(w, scales)
     note(
-        f"fitting the cusum whitening (order {campaign.cusum.order}) on {len(unit.seeds)}"
-        " fault-free calibration runs"
+        f"measuring every method's fault-free scale on the first {len(unit.seeds)} calibration"
+        " runs"
+        + (
+            f" and fitting the cusum whitening (order {campaign.cusum.order})"
+            if "cusum" in campaign.methods
+            else ""
+        )
     )
     warm = round(campaign.warmup / system.frame_period)
-    det = DeployedFilter(discrete)
-    chunks = (det.residuals(record)[warm:] for record in _records(unit, system))
-    w = fit_whitening(chunks, campaign.cusum.order)
-    payload = {"key": key, "mean": w.mean.tolist(), "ar": w.ar.tolist(), "sigma": w.sigma.tolist()}
+    records = list(_records(unit, system))
+    whitening = None
+    if "cusum" in campaign.methods:
+        deployed = DeployedFilter(discrete)
+        chunks = (deployed.residuals(record)[warm:] for record in records)
+        whitening = fit_whitening(chunks, campaign.cusum.order)
+    ctx = UnitContext.for_campaign(campaign, system, discrete, paper, Reference(whitening, {}))
+    dets = detectors(ctx)
+    residuals: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
+    for record in records:
+        for name, r in residuals_by_method(dets, record).items():
+            residuals[name].append(r[warm:])
+    scales = {
+        d.name: Scale.of(np.concatenate(residuals.pop(d.name), axis=1), one_sided=d.one_sided)
+        for d in dets
+    }
+    payload = {
+        "key": key,
+        "whitening": None if whitening is None else whitening_to_dict(whitening),
+        "scales": {m: s.to_dict() for m, s in scales.items()},
+    }
     write_json(path, payload)
-    return w
+    return Reference(whitening, scales)
+
+
+def _merge_calibration(
+    campaign: Campaign, ctx: UnitContext, results: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    """Every method's bands from the calibration units' results (in seed order): by the sup/inf
+    rule, or at each swept false-alarm target (the campaign's own gives ``upper``/``lower``)."""
+    agents = len(ctx.system.agent_ids)
+    hours = campaign.calibration_hours()
+    methods: dict[str, Any] = {}
+    for m in ctx.methods:
+        entries = [r["methods"][m] for r in results]
+        sup = np.max([e["sup"] for e in entries], axis=0)
+        inf = np.min([e["inf"] for e in entries], axis=0)
+        if ctx.false_alarm_target is None or ctx.scales is None:
+            half = np.maximum(np.maximum(np.abs(sup), np.abs(inf)), np.finfo(float).tiny)
+            upper, lower = sup + ctx.margin * half, inf - ctx.margin * half
+            methods[m] = {"upper": upper.tolist(), "lower": lower.tolist(), "hours": hours}
+            continue
+        scale = ctx.scales[m]
+        merged = [
+            Exceedances.merge([Exceedances.from_dict(e["exceedances"][c]) for e in entries])
+            for c in range(agents)
+        ]
+        sweep = []
+        for ratio in ctx.ratios:
+            target = ctx.false_alarm_target * ratio
+            allowed = allowed_alarms(target, hours, agents)
+            found = [level_for(ex, allowed, ctx.persistence) for ex in merged]
+            upper, lower = scale.bands(np.array([f.level for f in found]))
+            sweep.append(
+                {
+                    "ratio": ratio,
+                    "target": target,
+                    "upper": upper.tolist(),
+                    "lower": lower.tolist(),
+                    "level": [f.level for f in found],
+                    "allowed": allowed,
+                    "alarms_per_agent": [f.alarms for f in found],
+                    "at_floor": [f.at_floor for f in found],
+                }
+            )
+        own = sweep[ctx.main]
+        methods[m] = {
+            "upper": own["upper"],
+            "lower": own["lower"],
+            "level": own["level"],
+            "allowed": own["allowed"],
+            "alarms": sum(own["alarms_per_agent"]),
+            "alarms_per_agent": own["alarms_per_agent"],
+            "at_floor": own["at_floor"],
+            "hours": hours,
+            "floor": [ex.floor for ex in merged],
+            "kept": [int(ex.e.size) for ex in merged],
+            "sup": sup.tolist(),
+            "inf": inf.tolist(),
+            "sweep": sweep,
+        }
+    return {"methods": methods}
 
 
 LINEAR_KINDS = ("step", "ramp", "oscillation", "sensor_bias")
@@ -446,34 +584,60 @@ def run_campaign(
     say: Note = note or (lambda _: None)
     show = progress or (lambda *_: None)
     discrete, paper, notes = _designs(campaign, system, out, say)
-    whitening = _whitening(campaign, system, discrete, out, say)
-    ctx = UnitContext.for_campaign(campaign, system, discrete, paper, whitening)
-    cal_results, ran, reused, complete = _execute(
-        [calibration_unit(campaign)], ctx, executor, unit_dir, show, limit
-    )
-    if not cal_results:
+    reference = _reference(campaign, system, discrete, paper, out, say)
+    whitening = reference.whitening
+    ctx = UnitContext.for_campaign(campaign, system, discrete, paper, reference)
+    cal_units = calibration_units(campaign)
+    cal_results, ran, reused, complete = _execute(cal_units, ctx, executor, unit_dir, show, limit)
+    if len(cal_results) < len(cal_units):
         return CampaignRun({}, [], notes, ran, reused, complete=False, whitening=whitening)
-    calibration = cal_results[0]
+    calibration = _merge_calibration(campaign, ctx, cal_results)
+    write_json(out / "calibration.json", calibration)
     for m, v in calibration["methods"].items():
-        if "level" in v and v["alarms"] < v["allowed"]:
+        if "at_floor" not in v:  # the sup/inf rule
+            continue
+        low = [
+            f"agent {j} ({n} of {v['allowed']})"
+            for j, n, floor in zip(
+                system.agent_ids, v["alarms_per_agent"], v["at_floor"], strict=True
+            )
+            if floor
+        ]
+        tied = [
+            f"agent {j} ({n} of {v['allowed']})"
+            for j, n, floor in zip(
+                system.agent_ids, v["alarms_per_agent"], v["at_floor"], strict=True
+            )
+            if n < v["allowed"] and not floor
+        ]
+        if tied:
             notes.append(
-                f"{m}: {v['alarms']} alarm(s) on the calibration runs, fewer than the"
-                f" {v['allowed']} allowed: within 0.01 % below its level ({v['level']:.6g})"
-                f" its bands already raise more than {v['allowed']} (many separate stretches of its"
-                " statistic sit at the same peak), so no level meets the target exactly and"
-                " this method runs below it"
+                f"{m}: {', '.join(tied)} raise fewer alarms on the calibration runs than their"
+                " share: within 0.01 % below the level their bands already raise more (many"
+                " separate stretches of the statistic sit at the same peak), so no level meets"
+                " the share exactly and these agents run below it"
+            )
+        if low:
+            notes.append(
+                f"{m}: the level of {', '.join(low)} is at the floor of the kept exceedances"
+                " (the calibration runs kept only their highest cycles): a lower level could not"
+                " be judged, so these agents run below their share of the target"
             )
     if campaign.false_alarm_target is not None:
         hours = campaign.calibration_hours()
-        if allowed_alarms(campaign.false_alarm_target, hours) == 0:
+        agents = len(system.agent_ids)
+        if allowed_alarms(campaign.false_alarm_target, hours, agents) == 0:
             notes.append(
                 f"false_alarm_target {campaign.false_alarm_target:g}/h times {hours:.3g} h of"
-                " calibration runs is below one alarm: every method's bands are the narrowest"
-                " with no alarm on the calibration runs; give more calibration runs to reach"
-                " the target"
+                f" calibration runs over {agents} agents is below one alarm per agent: every"
+                " method's bands are the narrowest with no alarm on the calibration runs; give"
+                " more calibration runs to reach the target"
             )
     bands = {
-        m: Bands(np.array(v["upper"]), np.array(v["lower"]))
+        m: tuple(
+            Bands(np.array(level["upper"]), np.array(level["lower"]))
+            for level in v.get("sweep", [v])
+        )
         for m, v in calibration["methods"].items()
     }
     ctx = dataclasses.replace(ctx, bands=bands)
@@ -501,4 +665,5 @@ def run_campaign(
         complete and complete2,
         whitening,
         lorden,
+        ctx.ratios,
     )

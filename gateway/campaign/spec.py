@@ -5,7 +5,8 @@ package, e.g. ``paper``, or a path relative to the file), the run length and fau
 seeds, the fault families (kind x sizes) and the methods. It is parsed here into a frozen
 :class:`Campaign`; :func:`work_units` splits it into :class:`Unit` s:
 
-* one ``calibration`` unit: fault-free runs on the calibration seeds, every method's bands;
+* ``calibration`` units: fault-free runs on the calibration seeds (chunks of ``chunk``
+  seeds), what every method's bands are set from;
 * ``validation`` units: fault-free runs on separate seeds (chunks of ``chunk`` seeds), the
   false alarms;
 * one ``fault`` unit per (fault kind, size, faulty agent): all fault seeds at once, every
@@ -226,7 +227,11 @@ def check_size(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> Non
     :func:`gateway.sim.scenario.generate` makes at once (:data:`MAX_SAMPLES`)."""
     agents = len(system.agent_ids)
     for where, seeds, duration in (
-        ("seeds.calibration", campaign.calibration.count, campaign.calibration.duration),
+        (
+            "seeds.calibration",
+            min(chunk, campaign.calibration.count),
+            campaign.calibration.duration,
+        ),
         ("seeds.validation", min(chunk, campaign.validation.count), campaign.validation.duration),
         ("seeds.faults", campaign.fault_seeds.count, campaign.duration),
     ):
@@ -239,8 +244,24 @@ def check_size(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> Non
 
 
 def calibration_unit(campaign: Campaign) -> Unit:
+    """Every calibration run as one unit (what the calibration hours are counted on)."""
     c = campaign.calibration
     return Unit("calibration", c.seeds, c.duration, disturbance=campaign.disturbance)
+
+
+def calibration_units(campaign: Campaign, chunk: int = 40) -> list[Unit]:
+    """The calibration runs in units of ``chunk`` seeds, in seed order (run in parallel; each
+    keeps only its exceedances, :mod:`gateway.campaign.fa_target`)."""
+    c = campaign.calibration
+    return [
+        Unit(
+            "calibration",
+            c.seeds[start : start + chunk],
+            c.duration,
+            disturbance=campaign.disturbance,
+        )
+        for start in range(0, c.count, chunk)
+    ]
 
 
 def work_units(campaign: Campaign, system: SystemConfig, chunk: int = 40) -> list[Unit]:

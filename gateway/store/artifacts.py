@@ -318,25 +318,34 @@ def save_thresholds(path: Path, thresholds: Thresholds) -> None:
     write_json(path, payload)
 
 
-def _cusum_to_dict(c: GatewayCusum) -> dict[str, Any]:
-    w = c.whitening
+def whitening_to_dict(w: Whitening) -> dict[str, Any]:
+    """A whitening as JSON values (the thresholds file and the campaign's reference)."""
     return {
         "order": w.order,
-        "shifts": list(c.shifts),
         "mean": w.mean.tolist(),
         "ar": w.ar.tolist(),
         "sigma": w.sigma.tolist(),
+    }
+
+
+def whitening_from_dict(data: Mapping[str, Any]) -> Whitening:
+    return Whitening(
+        mean=np.array(data["mean"], dtype=float),
+        ar=np.array(data["ar"], dtype=float).reshape(int(data["order"]), -1),
+        sigma=np.array(data["sigma"], dtype=float),
+    )
+
+
+def _cusum_to_dict(c: GatewayCusum) -> dict[str, Any]:
+    return whitening_to_dict(c.whitening) | {
+        "shifts": list(c.shifts),
         "limit": c.limit.tolist(),
         "observed_sup": c.observed_sup.tolist(),
     }
 
 
 def _cusum_from_dict(data: dict[str, Any]) -> GatewayCusum:
-    whitening = Whitening(
-        mean=np.array(data["mean"], dtype=float),
-        ar=np.array(data["ar"], dtype=float).reshape(int(data["order"]), -1),
-        sigma=np.array(data["sigma"], dtype=float),
-    )
+    whitening = whitening_from_dict(data)
     settings = CusumSettings(order=whitening.order, shifts=tuple(data["shifts"]))
     return GatewayCusum(
         whitening=whitening,

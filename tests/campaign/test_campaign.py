@@ -15,8 +15,15 @@ from gateway.campaign.baselines import Bands
 from gateway.campaign.fa_target import allowed_alarms
 from gateway.campaign.load import campaign_from_mapping, load_campaign, resolve_system
 from gateway.campaign.report import write_report
-from gateway.campaign.run import UnitContext, _whitening, detectors, run_campaign, run_unit
-from gateway.campaign.spec import Campaign, Unit, calibration_unit, work_units
+from gateway.campaign.run import (
+    UnitContext,
+    _merge_calibration,
+    _reference,
+    detectors,
+    run_campaign,
+    run_unit,
+)
+from gateway.campaign.spec import Campaign, Unit, calibration_unit, calibration_units, work_units
 from gateway.cli import main
 from gateway.errors import ConfigError
 from gateway.fdi.sequential import CusumSettings
@@ -116,7 +123,7 @@ def test_interrupted_campaign_resumes_without_redoing_units(
 ) -> None:
     campaign = _tiny()
     out = _prepared(tmp_path / "out", system, designs)
-    total = 1 + len(work_units(campaign, system))
+    total = len(calibration_units(campaign)) + len(work_units(campaign, system))
     with ProcessPoolExecutor(max_workers=2) as pool:
         first = run_campaign(campaign, system, out, pool, limit=2)
         assert (first.executed, first.reused, first.complete) == (2, 0, False)
@@ -184,28 +191,47 @@ def test_a_targeted_campaign_rates_every_method_against_lordens_bound(
     assert set(lorden["signature"]) == {"step"}
     text = report.read_text(encoding="utf-8")
     assert "## Delay against Lorden's bound" in text
+    # The level swept: one point per target, its validated false alarms from the validation
+    # units, and a detection rate that cannot fall as the target (and so the bands) loosens.
+    for m, ms in summary["methods"].items():
+        curves = ms["curves"]
+        assert [p["ratio"] for p in curves] == list(run.ratios)
+        assert curves[run.ratios.index(1.0)]["false_alarms"] == {
+            k: v for k, v in ms["false_alarms"].items() if k != "per_agent"
+        }
+        rates = [p["kinds"]["step"]["0.03"]["detection_rate"] for p in curves]
+        assert rates == sorted(rates), (m, rates)
+    assert "## Detection against validated false alarms" in text and "### jam" in text
+    for png in ("detection_vs_false_alarms.png", "delay_vs_false_alarms.png"):
+        assert (out / png).stat().st_size > 1000
     assert "| cusum | step | 0.1 | 3 |" in text and "| discrete | step | 0.03 | 1 |" in text
 
 
-def test_the_whitening_is_kept_and_refitted_when_its_inputs_change(
+def test_the_reference_is_kept_and_remade_when_its_inputs_change(
     tmp_path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
 ) -> None:
     campaign = _tiny()
     out = _prepared(tmp_path / "out", system, designs)
     said: list[str] = []
-    first = _whitening(campaign, system, designs, out, said.append)
-    again = _whitening(campaign, system, designs, out, said.append)
-    assert first is not None and again is not None
+    first = _reference(campaign, system, designs, None, out, said.append)
+    again = _reference(campaign, system, designs, None, out, said.append)
+    assert first.whitening is not None and again.whitening is not None
     assert len([s for s in said if "fitting the cusum whitening" in s]) == 1
     # Read back bit for bit: a resumed campaign's fingerprint, and so its units, are the same.
     for name in ("mean", "ar", "sigma"):
-        assert np.array_equal(getattr(first, name), getattr(again, name))
+        assert np.array_equal(getattr(first.whitening, name), getattr(again.whitening, name))
+    assert sorted(first.scales) == sorted(campaign.methods)
+    for m, scale in first.scales.items():
+        assert np.array_equal(scale.half, again.scales[m].half)
+        assert np.array_equal(scale.centre, again.scales[m].centre)
+        assert scale.one_sided == (m in ("kalman", "cusum")) and np.all(scale.half > 0)
     other = dataclasses.replace(campaign, cusum=CusumSettings(order=3))
-    refit = _whitening(other, system, designs, out, said.append)
-    assert refit is not None and refit.order == 3
+    refit = _reference(other, system, designs, None, out, said.append)
+    assert refit.whitening is not None and refit.whitening.order == 3
     assert len([s for s in said if "fitting the cusum whitening" in s]) == 2
     without = dataclasses.replace(campaign, methods=("discrete",))
-    assert _whitening(without, system, designs, out, said.append) is None
+    plain = _reference(without, system, designs, None, out, said.append)
+    assert plain.whitening is None and sorted(plain.scales) == ["discrete"]
 
 
 @pytest.fixture(scope="session")
@@ -314,31 +340,45 @@ def test_campaign_target_rule_holds_on_its_own_calibration_runs(
         **{k: v for k, v in TINY.items() if k != "margin"},
         "duration": 4.0,
         "onset": 2.0,
-        "false_alarm_target": 3000.0,  # per hour; 8 runs of 3.7 s: 24 alarms allowed
+        "false_alarm_target": 3000.0,  # per hour; 8 runs of 3.7 s: 8 alarms per agent
         "seeds": {**TINY["seeds"], "calibration": {"first": 1000, "count": 8}},
     }
     campaign = campaign_from_mapping(data)
-    whitening = _whitening(campaign, system, designs, tmp_path, lambda _: None)
-    ctx = UnitContext.for_campaign(campaign, system, designs, None, whitening)
+    reference = _reference(campaign, system, designs, None, tmp_path, lambda _: None)
+    ctx = UnitContext.for_campaign(campaign, system, designs, None, reference)
     assert "cusum" in ctx.methods
-    cal_unit = calibration_unit(campaign)
-    cal = run_unit(cal_unit, ctx)
+    units = calibration_units(campaign, chunk=3)  # three units: merged in seed order
+    assert [len(u.seeds) for u in units] == [3, 3, 2]
+    cal = _merge_calibration(campaign, ctx, [run_unit(u, ctx) for u in units])
     hours = 8 * (4.0 - campaign.warmup) / 3600
-    assert allowed_alarms(3000.0, hours) == 24
+    assert allowed_alarms(3000.0, hours, agents=3) == 8
     bands = {}
     for det in detectors(ctx):
         entry = cal["methods"][det.name]
-        assert entry["allowed"] == 24 and entry["hours"] == pytest.approx(hours)
-        assert entry["alarms"] <= 24 and sum(entry["alarms_per_agent"]) == entry["alarms"]
-        bands[det.name] = Bands(np.array(entry["upper"]), np.array(entry["lower"]))
+        assert entry["allowed"] == 8 and entry["hours"] == pytest.approx(hours)
+        assert all(n <= 8 for n in entry["alarms_per_agent"])
+        assert sum(entry["alarms_per_agent"]) == entry["alarms"]
+        assert [p["ratio"] for p in entry["sweep"]] == list(ctx.ratios)
+        assert [p["allowed"] for p in entry["sweep"]] == [
+            allowed_alarms(3000.0 * r, hours, agents=3) for r in ctx.ratios
+        ]
+        bands[det.name] = tuple(
+            Bands(np.array(p["upper"]), np.array(p["lower"])) for p in entry["sweep"]
+        )
     # The same seeds through the validation path (alarm_states, rising edges) give the
-    # calibration's own count, method by method.
-    again = Unit("validation", cal_unit.seeds, cal_unit.duration)
+    # calibration's own count, method by method, agent by agent, at every swept level.
+    again = Unit("validation", calibration_unit(campaign).seeds, campaign.calibration.duration)
     val = run_unit(again, dataclasses.replace(ctx, bands=bands))
     for name, entry in cal["methods"].items():
+        by_level = val["methods"][name]["false_alarms_by_level"]
+        assert by_level == [p["alarms_per_agent"] for p in entry["sweep"]]
         assert val["methods"][name]["false_alarms"] == entry["alarms_per_agent"]
     # At such a high target every method does alarm (the bands are inside the sup/inf band).
-    assert all(cal["methods"][m]["level"] < 1 for m in cal["methods"])
+    # At such a high target every method does alarm, inside its reference sup/inf band. (The
+    # Kalman statistic of agent 2 sits at its peak on more than 8 separate stretches: no
+    # level meets its share, and it raises none.)
+    for entry in cal["methods"].values():
+        assert entry["alarms"] > 0 and max(entry["level"]) <= 1 + 1e-8
 
 
 def test_campaign_refuses_two_threshold_rules_and_a_bad_target() -> None:
