@@ -53,6 +53,21 @@ DEFAULT_SHIFTS = (0.01, 0.03, 0.1)  # residual shifts the CUSUMs are tuned for
 MAX_ORDER = 64
 
 
+def checked_order(order: object, where: str) -> int:
+    """``order`` when it is a whitening order (an integer 1..:data:`MAX_ORDER`)."""
+    if not (isinstance(order, int) and 1 <= order <= MAX_ORDER):
+        raise ConfigError(f"{where}: expected an integer 1..{MAX_ORDER}, got {order!r}")
+    return order
+
+
+def checked_shifts(shifts: Sequence[float], where: str) -> tuple[float, ...]:
+    """``shifts`` as floats when they are residual shifts (at least one, each finite and > 0)."""
+    values = tuple(float(s) for s in shifts)
+    if not values or not all(math.isfinite(s) and s > 0 for s in values):
+        raise ConfigError(f"{where}: expected residual shifts > 0, got {list(shifts)}")
+    return values
+
+
 @dataclass(frozen=True, slots=True)
 class CusumSettings:
     """How the sequential test is built: the whitening's ``order`` and the residual
@@ -62,16 +77,8 @@ class CusumSettings:
     shifts: tuple[float, ...] = DEFAULT_SHIFTS
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.order, int) and 1 <= self.order <= MAX_ORDER):
-            raise ConfigError(
-                f"cusum.order: expected an integer 1..{MAX_ORDER}, got {self.order!r}"
-            )
-        shifts = tuple(float(s) for s in self.shifts)
-        if not shifts or not all(math.isfinite(s) and s > 0 for s in shifts):
-            raise ConfigError(
-                f"cusum.shifts: expected residual shifts > 0, got {list(self.shifts)}"
-            )
-        object.__setattr__(self, "shifts", shifts)
+        checked_order(self.order, "cusum.order")
+        object.__setattr__(self, "shifts", checked_shifts(self.shifts, "cusum.shifts"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,8 +135,7 @@ class Whitening:
 def fit_whitening(chunks: Iterable[FloatArray], order: int = DEFAULT_ORDER) -> Whitening:
     """Least-squares autoregressive fit per component on fault-free residual batches
     ``(cycles, runs, m)`` (warm-up removed), each run on its own (no lag crosses runs)."""
-    if not (isinstance(order, int) and order >= 1):
-        raise ConfigError(f"whitening order: expected an integer >= 1, got {order!r}")
+    checked_order(order, "whitening order")
     chunks = list(chunks)
     if not chunks:
         raise ConfigError("whitening: expected at least one batch of residuals, got none")
@@ -153,22 +159,15 @@ def fit_whitening(chunks: Iterable[FloatArray], order: int = DEFAULT_ORDER) -> W
             gram += np.einsum("ikm,jkm->mij", lags, lags)
             cross += np.einsum("ikm,km->mi", lags, target)
     ar = np.stack([np.linalg.solve(gram[j], cross[j]) for j in range(m)], axis=1)
-    square = np.zeros(m)
-    for c in chunks:
-        x = c - mean
-        e = x[order:].copy()
-        for i in range(order):
-            e -= ar[i] * x[order - 1 - i : x.shape[0] - 1 - i]
-        square += (e**2).sum(axis=(0, 1))
+    unscaled = Whitening(mean=mean, ar=ar, sigma=np.ones(m))  # what is left, not yet scaled
+    square = np.sum([(unscaled.whiten(c)[order:] ** 2).sum(axis=(0, 1)) for c in chunks], axis=0)
     sigma = np.sqrt(square / sum((c.shape[0] - order) * c.shape[1] for c in chunks))
     return Whitening(mean=mean, ar=ar, sigma=sigma)
 
 
 def shift_table(whitening: Whitening, shifts: Sequence[float]) -> FloatArray:
     """``theta`` ``(bank, m)``: each residual shift of ``shifts`` in whitened units."""
-    values = np.asarray(shifts, dtype=float)
-    if values.ndim != 1 or values.size == 0 or not np.all((values > 0) & np.isfinite(values)):
-        raise ConfigError(f"CUSUM shifts: expected residual shifts > 0, got {list(shifts)}")
+    values = np.asarray(checked_shifts(shifts, "CUSUM shifts"))
     return np.asarray(values[:, None] * np.abs(whitening.gain)[None, :])
 
 
