@@ -54,6 +54,59 @@ from gateway.synthesis.design import FilterDesign
 COMMAND = 0  # source id of the FCC command frames (agents are 1..N)
 
 
+class _Bands:
+    """Judges each component's residual against its band; a ``NOT_READY`` component whose
+    recovery bound is finite is judged against the band widened by that bound."""
+
+    statistic: FloatArray | None = None
+
+    def __init__(self, upper: FloatArray, lower: FloatArray) -> None:
+        self._upper = upper
+        self._lower = lower
+        self._upper_list = upper.tolist()  # Python floats: cheaper for 3 comparisons
+        self._lower_list = lower.tolist()
+
+    def steady(self, r: FloatArray) -> list[bool]:
+        """Exceedances of a cycle on which every component is judged (the quiet path)."""
+        bands = zip(r.tolist(), self._upper_list, self._lower_list, strict=True)
+        return [v > up or v < lo for v, up, lo in bands]
+
+    def judge(
+        self, r: FloatArray, evaluated: NDArray[np.bool_], widening: FloatArray
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """``(exceed, widened)``: ``widening`` is 0 for an evaluated component, the recovery
+        bound of a ``NOT_READY`` one, inf for one not judged at all (or lost)."""
+        widened = ~evaluated & (widening < math.inf)
+        judged = evaluated | widened
+        w = np.where(widened, widening, 0.0)
+        with np.errstate(invalid="ignore"):  # a lost component's residual is NaN
+            out = (r > self._upper + w) | (r < self._lower - w)
+        return judged & out, widened
+
+
+class _Sequential:
+    """Judges the sequential test's statistic against its limit, on evaluated components
+    only (a ``NOT_READY`` one is not judged: its statistic starts from 0 once ready)."""
+
+    def __init__(self, test: SequentialTest, limit: FloatArray) -> None:
+        self.test = test
+        self._limit = limit
+        self._limit_list = limit.tolist()
+        self.statistic: FloatArray | None = None  # this cycle's, for its report
+
+    def steady(self, r: FloatArray) -> list[bool]:
+        g = self.test.step(r)
+        self.statistic = g
+        return [v > h for v, h in zip(g.tolist(), self._limit_list, strict=True)]
+
+    def judge(
+        self, r: FloatArray, evaluated: NDArray[np.bool_], widening: FloatArray
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        g = self.test.step(r, evaluated)
+        self.statistic = g
+        return evaluated & (g > self._limit), np.zeros(evaluated.shape, dtype=bool)
+
+
 @dataclass(frozen=True, slots=True)
 class MonitorConfig:
     """Deadlines and re-synchronisation of one gateway.
@@ -187,14 +240,14 @@ class GatewayMonitor:
         self.filter = ResidualFilter(design, runs=1)
         self.upper = thresholds.upper
         self.lower = thresholds.lower
-        self._upper = thresholds.upper.tolist()  # Python floats: cheaper for 3 comparisons
-        self._lower = thresholds.lower.tolist()
         self.latch = AlarmLatch(len(self.members), persistence)
         # The sequential test, when the thresholds carry one: it judges instead of the bands.
         cusum = thresholds.cusum
-        self.sequential = None if cusum is None else SequentialTest(cusum.whitening, cusum.shifts)
-        self._limit = [] if cusum is None else cusum.limit.tolist()
-        self._statistic: FloatArray | None = None  # this cycle's, for its report
+        self.decision: _Bands | _Sequential = (
+            _Bands(thresholds.upper, thresholds.lower)
+            if cusum is None
+            else _Sequential(SequentialTest(cusum.whitening, cusum.shifts), cusum.limit)
+        )
         m = len(self.members)
         self._z_map = np.zeros((m, m))
         self._z_map[:, 0] = 1.0
@@ -488,13 +541,7 @@ class GatewayMonitor:
         r = self.filter.step(z[None, :], u)[0]
         self._history[cycle] = _Step(x, positions, u, frozenset(), self._all_available)
         self._history.pop(cycle - LATE_HISTORY, None)
-        if self.sequential is None:
-            bands = zip(r.tolist(), self._upper, self._lower, strict=True)
-            exceeded = [v > up or v < lo for v, up, lo in bands]
-        else:
-            g = self.sequential.step(r)
-            self._statistic = g
-            exceeded = [v > h for v, h in zip(g.tolist(), self._limit, strict=True)]
+        exceeded = self.decision.steady(r)
         if any(exceeded) or self.latch.raised:
             exceed = np.array(exceeded)
             alarm = self.latch.step(exceed)
@@ -557,8 +604,7 @@ class GatewayMonitor:
         self._history[cycle] = _Step(x, positions.copy(), u, frozenset(p.invalid), stepped)
         self._history.pop(cycle - LATE_HISTORY, None)
         states: list[AgentState] = []
-        exceed = np.zeros(m, dtype=bool)
-        widened = np.zeros(m, dtype=bool)  # NOT_READY, judged against widened thresholds
+        widening = np.full(m, math.inf)  # 0: evaluated; a NOT_READY one's recovery bound
         for q, j in enumerate(self.members):
             if not available[q]:
                 if self._was_available[q]:
@@ -588,18 +634,12 @@ class GatewayMonitor:
             self._was_available[q] = True
             if not self.recovery.ready(q):
                 states.append(AgentState.NOT_READY)
-                widen = self.recovery.widening(q)
-                if widen < math.inf and self.sequential is None:
-                    widened[q] = True
-                    exceed[q] = bool(r[q] > self.upper[q] + widen or r[q] < self.lower[q] - widen)
+                widening[q] = self.recovery.widening(q)
                 continue
-            exceed[q] = bool(r[q] > self.upper[q] or r[q] < self.lower[q])
+            widening[q] = 0.0
             states.append(AgentState.OK)
         evaluated = np.array([s is AgentState.OK for s in states])
-        if self.sequential is not None:  # judged on its statistic, evaluated components only
-            g = self.sequential.step(r, evaluated)
-            self._statistic = g
-            exceed = evaluated & (g > np.asarray(self._limit))
+        exceed, widened = self.decision.judge(r, evaluated, widening)
         judged = evaluated | widened
         alarm = self.latch.step(exceed & judged)
         if u is not None:
@@ -651,7 +691,7 @@ class GatewayMonitor:
             events=tuple(events),
             test_failed=failed,
             commands=None if u is None else u[0],
-            statistic=self._statistic,
+            statistic=self.decision.statistic,
         )
 
     @property
