@@ -239,14 +239,16 @@ class KalmanInnovation:
 
 @dataclass(frozen=True, slots=True)
 class SequentialDetector:
-    """The bank of CUSUMs on the deployed filter's residual (own-gateway component of each
-    agent), whitened by ``whitening`` (fitted on fault-free runs of the same filter), from the
-    end of the ``warmup_cycles`` (:func:`gateway.fdi.sequential.statistic_after`)."""
+    """The bank of CUSUMs and oscillation resonators on the deployed filter's residual
+    (own-gateway component of each agent), whitened by ``whitening`` (fitted on fault-free
+    runs of the same filter), from the end of the ``warmup_cycles``
+    (:func:`gateway.fdi.sequential.statistic_after`)."""
 
     designs: Mapping[int, FilterDesign]
     whitening: Whitening
     settings: CusumSettings
     warmup_cycles: int
+    frame_period: float
     name: MethodName = "cusum"
     one_sided: bool = True
 
@@ -255,7 +257,13 @@ class SequentialDetector:
 
     def statistic(self, r: FloatArray) -> FloatArray:
         """The statistic of the deployed residuals ``r`` ``(cycles, runs, agents)``."""
-        return statistic_after(self.whitening, self.settings.shifts, r, self.warmup_cycles)
+        return statistic_after(
+            self.whitening,
+            self.settings.shifts,
+            r,
+            self.warmup_cycles,
+            self.settings.resonators(self.frame_period),
+        )
 
 
 def residuals_by_method(dets: Sequence[Detector], record: Record) -> dict[str, FloatArray]:

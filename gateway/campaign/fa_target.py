@@ -201,6 +201,15 @@ def cluster_count(idx: Index, persistence: Persistence) -> int:
     return int(np.unique(cluster[: idx.size - k + 1][dense]).size)
 
 
+def latch_onsets(exceed: NDArray[np.bool_], persistence: Persistence) -> int:
+    """Alarm onsets of :func:`gateway.fdi.decision.alarms` on ``exceed`` ``(cycles, runs)``,
+    summed over the runs, from the exceeding cycles alone (what the validation runs count at
+    every swept level, without running the latch)."""
+    cycles = exceed.shape[0]
+    run, cycle = np.nonzero(exceed.T)  # run-major, increasing
+    return cluster_count((run * (cycles + persistence.n) + cycle).astype(np.int64), persistence)
+
+
 @dataclass(frozen=True, slots=True)
 class Level:
     """One agent's level for an allowed number of alarms, and what it raises there."""

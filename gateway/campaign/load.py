@@ -13,7 +13,13 @@ from gateway.campaign.baselines import METHODS
 from gateway.campaign.spec import Campaign, FaultFamily, SeedSet
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
-from gateway.fdi.sequential import DEFAULT_ORDER, DEFAULT_SHIFTS, CusumSettings
+from gateway.fdi.sequential import (
+    DEFAULT_ORDER,
+    DEFAULT_OSCILLATION_HZ,
+    DEFAULT_OSCILLATION_TIME,
+    DEFAULT_SHIFTS,
+    CusumSettings,
+)
 from gateway.sim.scenario import FAULT_KINDS
 from gateway.store.config import (
     as_int,
@@ -154,12 +160,12 @@ def campaign_from_mapping(data: Any) -> Campaign:
     paper = as_mapping(top.get("paper", {}), "paper")
     check_keys(paper, {"alpha", "phi"}, "paper")
     cusum = as_mapping(top.get("cusum", {}), "cusum")
-    check_keys(cusum, {"order", "shifts"}, "cusum")
+    check_keys(cusum, {"order", "shifts", "oscillation_hz", "oscillation_time"}, "cusum")
     shifts_raw = cusum.get("shifts", list(DEFAULT_SHIFTS))
-    if not isinstance(shifts_raw, list):
-        raise ConfigError(
-            f"cusum.shifts: expected a list of residual shifts, got {shown(shifts_raw)}"
-        )
+    hz_raw = cusum.get("oscillation_hz", list(DEFAULT_OSCILLATION_HZ))
+    for key, value in (("shifts", shifts_raw), ("oscillation_hz", hz_raw)):
+        if not isinstance(value, list):
+            raise ConfigError(f"cusum.{key}: expected a list of numbers, got {shown(value)}")
     fault_duration = top.get("fault_duration")
     if "margin" in top and "false_alarm_target" in top:
         raise ConfigError(
@@ -192,5 +198,11 @@ def campaign_from_mapping(data: Any) -> Campaign:
         cusum=CusumSettings(
             order=as_int(cusum.get("order", DEFAULT_ORDER), "cusum.order"),
             shifts=tuple(as_number(v, f"cusum.shifts[{n}]") for n, v in enumerate(shifts_raw)),
+            oscillation_hz=tuple(
+                as_number(v, f"cusum.oscillation_hz[{n}]") for n, v in enumerate(hz_raw)
+            ),
+            oscillation_time=as_number(
+                cusum.get("oscillation_time", DEFAULT_OSCILLATION_TIME), "cusum.oscillation_time"
+            ),
         ),
     )

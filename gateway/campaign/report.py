@@ -31,7 +31,7 @@ METHOD_TITLES = {
     "paper": "Theorem 1 filter (ZOH)",
     "bit": "BIT limit check",
     "kalman": "Kalman innovation",
-    "cusum": "CUSUM bank on the whitened deployed residual",
+    "cusum": "CUSUMs and oscillation resonators on the whitened deployed residual",
 }
 
 # What a fault kind's size is measured in (gateway/sim/scenario.py).

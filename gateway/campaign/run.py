@@ -40,6 +40,7 @@ from gateway.campaign.fa_target import (
     Exceedances,
     Scale,
     allowed_alarms,
+    latch_onsets,
     level_for,
 )
 from gateway.campaign.metrics import alarm_onsets, fault_outcomes, lorden_bounds
@@ -52,7 +53,7 @@ from gateway.campaign.spec import (
     monitored_agents,
     work_units,
 )
-from gateway.fdi.decision import Persistence
+from gateway.fdi.decision import Persistence, exceedances
 from gateway.fdi.sequential import CusumSettings, Whitening, fault_signature, fit_whitening
 from gateway.fdi.thresholds import design_fingerprint
 from gateway.model.agents import FloatArray, stable_hash
@@ -149,7 +150,7 @@ class UnitContext:
         sequential = None
         if self.whitening is not None:
             sequential = {
-                "shifts": list(self.cusum.shifts),
+                "settings": _settings_key(self.cusum),
                 "whitening": whitening_to_dict(self.whitening),
             }
         return stable_hash(
@@ -169,6 +170,15 @@ class UnitContext:
         )
 
 
+def _settings_key(settings: CusumSettings) -> dict[str, Any]:
+    return {
+        "order": settings.order,
+        "shifts": list(settings.shifts),
+        "oscillation_hz": list(settings.oscillation_hz),
+        "oscillation_time": settings.oscillation_time,
+    }
+
+
 def detectors(ctx: UnitContext) -> list[Detector]:
     out: list[Detector] = []
     for m in ctx.methods:
@@ -182,7 +192,11 @@ def detectors(ctx: UnitContext) -> list[Detector]:
             out.append(KalmanInnovation.for_system(ctx.system))
         elif m == "cusum" and ctx.whitening is not None:
             warm = round(ctx.warmup / ctx.system.frame_period)
-            out.append(SequentialDetector(ctx.discrete, ctx.whitening, ctx.cusum, warm))
+            out.append(
+                SequentialDetector(
+                    ctx.discrete, ctx.whitening, ctx.cusum, warm, ctx.system.frame_period
+                )
+            )
     return out
 
 
@@ -251,13 +265,16 @@ def run_unit(unit: Unit, ctx: UnitContext) -> dict[str, Any]:
         t = record.t
         for name, r in residuals_by_method(dets, record).items():
             for li in levels:
-                alarm = alarm_states(r, ctx.bands[name][li], warm, ctx.persistence)
+                bands = ctx.bands[name][li]
                 if unit.fault is None:
-                    counts = [alarm_onsets(alarm[:, :, c]) for c in range(agents)]
+                    exceed = exceedances(r, bands.upper, bands.lower)
+                    exceed[:warm] = False
+                    counts = [latch_onsets(exceed[:, :, c], ctx.persistence) for c in range(agents)]
                     false_alarms[name][li] = [
                         a + b for a, b in zip(false_alarms[name][li], counts, strict=True)
                     ]
                     continue
+                alarm = alarm_states(r, bands, warm, ctx.persistence)
                 f = unit.fault
                 rows = fault_outcomes(t, alarm, record.agent_ids, f.agent, f.onset, f.end)
                 delays[name][li] += [o.delay for o in rows]
@@ -343,7 +360,9 @@ def _reference(
         "methods": list(campaign.methods),
         "unit": unit.key(),
         "warmup": campaign.warmup,
-        "order": campaign.cusum.order if "cusum" in campaign.methods else None,
+        # The scale of the cusum statistic depends on all its settings, the whitening on
+        # its order.
+        "cusum": _settings_key(campaign.cusum) if "cusum" in campaign.methods else None,
     }
     path = out / "reference.json"
     if path.exists():

@@ -9,7 +9,14 @@ from typing import TYPE_CHECKING
 
 from gateway.cli._options import add_config_argument, int_in, number_in, positive_numbers
 from gateway.cli._output import REPORTER, table
-from gateway.fdi.sequential import DEFAULT_ORDER, DEFAULT_SHIFTS, MAX_ORDER, CusumSettings
+from gateway.fdi.sequential import (
+    DEFAULT_ORDER,
+    DEFAULT_OSCILLATION_HZ,
+    DEFAULT_OSCILLATION_TIME,
+    DEFAULT_SHIFTS,
+    MAX_ORDER,
+    CusumSettings,
+)
 from gateway.sim.scenario import MAX_DURATION
 from gateway.store.artifacts import output_file
 from gateway.store.config import load_scenario, load_system
@@ -59,10 +66,17 @@ def _do_calibrate(args: argparse.Namespace) -> int:
     simulated = args.runs * args.duration
     decision = "Decision: the residual against its band."
     if args.decision == "cusum":
+        hz = args.cusum_oscillation_hz
+        resonators = (
+            "no resonators"
+            if not hz
+            else f"{len(hz)} resonators {min(hz):g}..{max(hz):g} Hz,"
+            f" {args.cusum_oscillation_time:g} s"
+        )
         decision = (
             f"Decision: the CUSUM bank (whitening order {args.cusum_order}, shifts"
-            f" {', '.join(f'{v:g}' for v in args.cusum_shifts)}), its limit the sup widened by"
-            " the margin."
+            f" {', '.join(f'{v:g}' for v in args.cusum_shifts)}; {resonators}), its limit the"
+            " sup widened by the margin."
         )
     print(
         f"\n{args.runs} fault-free runs of {args.duration:g} s"
@@ -79,7 +93,20 @@ def _do_calibrate(args: argparse.Namespace) -> int:
 def _cusum_settings(args: argparse.Namespace) -> CusumSettings | None:
     if args.decision != "cusum":
         return None
-    return CusumSettings(order=args.cusum_order, shifts=tuple(args.cusum_shifts))
+    return CusumSettings(
+        order=args.cusum_order,
+        shifts=tuple(args.cusum_shifts),
+        oscillation_hz=tuple(args.cusum_oscillation_hz),
+        oscillation_time=args.cusum_oscillation_time,
+    )
+
+
+_positive_hz = positive_numbers("2,5,8")
+
+
+def _frequencies(text: str) -> list[float]:
+    """``none`` (no resonators) or comma-separated frequencies > 0 Hz."""
+    return [] if text.strip().lower() == "none" else _positive_hz(text)
 
 
 def add_subparser(subparsers: Subparsers) -> None:
@@ -138,7 +165,8 @@ def add_subparser(subparsers: Subparsers) -> None:
         default="bands",
         help="how the gateways decide: 'bands', the residual against its band (default), or"
         " 'cusum', the sequential test: the residual whitened by an autoregressive fit on these"
-        " runs, into a bank of two-sided CUSUMs, whose statistic is judged against its sup"
+        " runs, into a bank of two-sided CUSUMs and oscillation resonators, whose statistic is"
+        " judged against its sup"
         " widened by --margin (docs/decision.md)",
     )
     p.add_argument(
@@ -154,6 +182,19 @@ def add_subparser(subparsers: Subparsers) -> None:
         help="residual shifts the CUSUMs are tuned for, comma-separated (default "
         + ",".join(f"{v:g}" for v in DEFAULT_SHIFTS)
         + ")",
+    )
+    p.add_argument(
+        "--cusum-oscillation-hz",
+        type=_frequencies,
+        default=list(DEFAULT_OSCILLATION_HZ),
+        help="frequencies of the oscillation resonators beside the CUSUMs, Hz, comma-separated,"
+        " or 'none' for the CUSUMs alone (default 1 to 10 Hz in steps of 0.25)",
+    )
+    p.add_argument(
+        "--cusum-oscillation-time",
+        type=number_in(0.0, above=True, unit="s"),
+        default=DEFAULT_OSCILLATION_TIME,
+        help=f"time constant of the resonators (default {DEFAULT_OSCILLATION_TIME:g} s)",
     )
     p.add_argument(
         "--out",

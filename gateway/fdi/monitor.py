@@ -246,7 +246,7 @@ class GatewayMonitor:
         self.decision: _Bands | _Sequential = (
             _Bands(thresholds.upper, thresholds.lower)
             if cusum is None
-            else _Sequential(SequentialTest(cusum.whitening, cusum.shifts), cusum.limit)
+            else _Sequential(cusum.test(), cusum.limit)
         )
         m = len(self.members)
         self._z_map = np.zeros((m, m))

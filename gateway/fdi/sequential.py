@@ -18,6 +18,12 @@ change of unknown size is covered by a *bank* of CUSUMs tuned for several sizes:
 statistic is the largest of them (each is in nats, so they compare), which approaches the
 generalised likelihood ratio test over the sizes between.
 
+A CUSUM tests for a change of the *mean*: an oscillation has none. Beside the CUSUMs the test
+keeps a bank of :class:`Resonators`, one complex one-pole filter of ``e`` per frequency
+(1 to 10 Hz by default), whose normalised power is about the log-likelihood ratio of a
+sinusoid of unknown amplitude and phase at that frequency over the last time constant; the
+statistic is the largest of the CUSUMs and the resonators, all in nats.
+
 A shift ``s`` of the residual (a step fault, once the filter has settled) is a shift
 ``theta = s (1 - sum_i a_i) / sigma`` of ``e``: :attr:`Whitening.gain`. The bank is tuned in
 residual units and converted per component with this gain.
@@ -51,6 +57,8 @@ from gateway.synthesis.design import FilterDesign, frozen
 DEFAULT_ORDER = 8  # autoregressive order of the whitening (docs/decision.md: why 8)
 DEFAULT_SHIFTS = (0.01, 0.03, 0.1)  # residual shifts the CUSUMs are tuned for
 MAX_ORDER = 64
+DEFAULT_OSCILLATION_HZ = tuple(1.0 + 0.25 * i for i in range(37))  # 1, 1.25, ..., 10 Hz
+DEFAULT_OSCILLATION_TIME = 1.0  # s, the resonators' time constant
 
 
 def checked_order(order: object, where: str) -> int:
@@ -69,16 +77,77 @@ def checked_shifts(shifts: Sequence[float], where: str) -> tuple[float, ...]:
 
 
 @dataclass(frozen=True, slots=True)
+class Resonators:
+    """A bank of complex one-pole resonators on the whitened residual, for oscillations:
+    ``z_k = c z_{k-1} + e_k`` with ``c = λ exp(i ω)`` per frequency, and the statistic
+    ``(1 - λ²) |z_k|²``: on white unit noise about exponential with mean 1, and about the
+    log-likelihood ratio of a sinusoid of unknown amplitude and phase at ``ω`` in the last
+    ``1 / (1 - λ)`` cycles (in nats, as the CUSUMs). ``frequencies`` are in cycles⁻¹ (Hz
+    times the frame period), ``time_constant`` in cycles."""
+
+    frequencies: tuple[float, ...]
+    time_constant: float
+
+    def __post_init__(self) -> None:
+        f = tuple(float(v) for v in self.frequencies)
+        if not f or not all(0 < v < 0.5 for v in f):
+            raise ConfigError(
+                "oscillation frequencies: expected frequencies between 0 and half the frame"
+                f" rate, got {[v for v in f if not 0 < v < 0.5] or 'none'} (cycles⁻¹)"
+            )
+        tau = float(self.time_constant)
+        if not (math.isfinite(tau) and tau >= 2.0):
+            raise ConfigError(
+                f"oscillation time constant: expected at least 2 cycles, got {self.time_constant!r}"
+            )
+        object.__setattr__(self, "frequencies", f)
+        object.__setattr__(self, "time_constant", tau)
+
+    @classmethod
+    def of(cls, hz: Sequence[float], seconds: float, frame_period: float) -> Resonators:
+        return cls(tuple(h * frame_period for h in hz), seconds / frame_period)
+
+    @property
+    def coefficients(self) -> NDArray[np.complex128]:
+        lam = 1.0 - 1.0 / self.time_constant
+        return np.asarray(lam * np.exp(2j * np.pi * np.asarray(self.frequencies)))
+
+    @property
+    def norm(self) -> float:
+        lam = 1.0 - 1.0 / self.time_constant
+        return 1.0 - lam * lam
+
+
+@dataclass(frozen=True, slots=True)
 class CusumSettings:
-    """How the sequential test is built: the whitening's ``order`` and the residual
-    ``shifts`` its CUSUMs are tuned for."""
+    """How the sequential test is built: the whitening's ``order``, the residual ``shifts``
+    its CUSUMs are tuned for, and the frequencies (Hz) and time constant (s) of its
+    oscillation resonators (none when ``oscillation_hz`` is empty)."""
 
     order: int = DEFAULT_ORDER
     shifts: tuple[float, ...] = DEFAULT_SHIFTS
+    oscillation_hz: tuple[float, ...] = DEFAULT_OSCILLATION_HZ
+    oscillation_time: float = DEFAULT_OSCILLATION_TIME
 
     def __post_init__(self) -> None:
         checked_order(self.order, "cusum.order")
         object.__setattr__(self, "shifts", checked_shifts(self.shifts, "cusum.shifts"))
+        hz = tuple(float(v) for v in self.oscillation_hz)
+        if not all(math.isfinite(v) and v > 0 for v in hz):
+            raise ConfigError(f"cusum.oscillation_hz: expected frequencies > 0 Hz, got {list(hz)}")
+        t = float(self.oscillation_time)
+        if not (math.isfinite(t) and t > 0):
+            raise ConfigError(
+                f"cusum.oscillation_time: expected a time > 0 s, got {self.oscillation_time!r}"
+            )
+        object.__setattr__(self, "oscillation_hz", hz)
+        object.__setattr__(self, "oscillation_time", t)
+
+    def resonators(self, frame_period: float) -> Resonators | None:
+        """The oscillation bank at ``frame_period`` (None without frequencies)."""
+        if not self.oscillation_hz:
+            return None
+        return Resonators.of(self.oscillation_hz, self.oscillation_time, frame_period)
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,16 +254,34 @@ def cusum_statistic(e: FloatArray, theta: FloatArray) -> FloatArray:
     return out
 
 
+def resonator_statistic(e: FloatArray, resonators: Resonators) -> FloatArray:
+    """The oscillation bank's statistic ``(cycles, runs, m)`` on whitened residuals ``e`` of
+    that shape (every resonator starting at 0): the largest over its frequencies."""
+    from scipy.signal import lfilter  # noqa: PLC0415 (slow import; offline only)
+
+    out = np.zeros(e.shape)
+    for c in resonators.coefficients.tolist():
+        z = lfilter([1.0], [1.0, -c], e, axis=0)
+        np.maximum(out, resonators.norm * (z.real * z.real + z.imag * z.imag), out=out)
+    return out
+
+
 def statistic_after(
-    whitening: Whitening, shifts: Sequence[float], r: FloatArray, start: int
+    whitening: Whitening,
+    shifts: Sequence[float],
+    r: FloatArray,
+    start: int,
+    resonators: Resonators | None = None,
 ) -> FloatArray:
     """The bank's statistic on residuals ``r`` ``(cycles, runs, m)`` from cycle ``start`` on
-    (0 before): the whitening reads every cycle, the CUSUMs start from 0 at ``start``. A
-    filter's start-up transient is no evidence, and a CUSUM that had taken it in would take
-    long to forget it."""
+    (0 before): the whitening reads every cycle, the CUSUMs (and the resonators) start from
+    0 at ``start``. A filter's start-up transient is no evidence, and a CUSUM that had taken
+    it in would take long to forget it."""
     e = whitening.whiten(r)
     out = np.zeros(r.shape)
     out[start:] = cusum_statistic(e[start:], shift_table(whitening, shifts))
+    if resonators is not None:
+        np.maximum(out[start:], resonator_statistic(e[start:], resonators), out=out[start:])
     return out
 
 
@@ -209,8 +296,14 @@ class SequentialTest:
     component's statistic then stays 0 until ``order`` finite residuals have come in again.
     """
 
-    def __init__(self, whitening: Whitening, shifts: Sequence[float]) -> None:
+    def __init__(
+        self,
+        whitening: Whitening,
+        shifts: Sequence[float],
+        resonators: Resonators | None = None,
+    ) -> None:
         self.whitening = whitening
+        self.resonators = resonators
         theta = shift_table(whitening, shifts)
         m, p = whitening.components, whitening.order
         # The history of centred residuals, newest first, flat: lag i+1 of component j at
@@ -228,6 +321,15 @@ class SequentialTest:
         self._signed = np.concatenate([theta, -theta])
         self._drift = np.concatenate([theta, theta]) ** 2 / 2.0
         self._g = np.zeros(self._signed.shape)
+        # The resonators, one row per frequency: z = c z + e, statistic norm |z|².
+        bank = 0 if resonators is None else len(resonators.frequencies)
+        self._c = (
+            np.zeros((0, 1), dtype=complex)
+            if resonators is None
+            else resonators.coefficients[:, None]
+        )
+        self._norm = 0.0 if resonators is None else resonators.norm
+        self._z = np.zeros((bank, m), dtype=complex)
 
     def reset(self, component: int) -> None:
         """Forget a component's history and evidence (its statistic is 0 until ``order``
@@ -236,6 +338,7 @@ class SequentialTest:
         self._fresh[component] = 0
         self._all_fresh = False
         self._g[:, component] = 0.0
+        self._z[:, component] = 0.0
 
     def step(self, r: FloatArray, judged: NDArray[np.bool_] | None = None) -> FloatArray:
         x = r - self._mean
@@ -252,14 +355,24 @@ class SequentialTest:
         g += self._signed * e
         g -= self._drift
         np.maximum(g, 0.0, out=g)
+        z = self._z
+        if z.shape[0]:
+            z *= self._c
+            z += e
         if not self._all_fresh:
             ready = self._fresh >= self.whitening.order
             self._fresh = np.minimum(self._fresh + 1, self.whitening.order)
             self._all_fresh = bool(self._fresh.min() >= self.whitening.order)
             g[:, ~ready] = 0.0
+            z[:, ~ready] = 0.0
         if judged is not None:
             g[:, ~judged] = 0.0
-        return np.asarray(g.max(axis=0))
+            z[:, ~judged] = 0.0
+        out = g.max(axis=0)
+        if z.shape[0]:
+            power = z.real * z.real + z.imag * z.imag
+            np.maximum(out, self._norm * power.max(axis=0), out=out)
+        return np.asarray(out)
 
 
 def lorden_delay(theta: float, arl_cycles: float) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
-from gateway.fdi.sequential import Whitening
+from gateway.fdi.sequential import Resonators, SequentialTest, Whitening
 from gateway.model.agents import FloatArray, stable_hash
 from gateway.synthesis.design import FilterDesign, frozen
 
@@ -41,13 +41,19 @@ def design_fingerprint(design: FilterDesign) -> str:
 @dataclass(frozen=True, slots=True)
 class GatewayCusum:
     """The sequential test of one gateway: its ``whitening`` (one component per monitored
-    agent), the residual ``shifts`` of its CUSUM bank, and per component the ``limit`` its
-    statistic is judged against, ``observed_sup`` widened by the margin."""
+    agent), the residual ``shifts`` of its CUSUM bank, its oscillation ``resonators``, and per
+    component the ``limit`` its statistic is judged against, ``observed_sup`` widened by the
+    margin."""
 
     whitening: Whitening
     shifts: tuple[float, ...]
     limit: FloatArray
     observed_sup: FloatArray
+    resonators: Resonators | None = None  # the oscillation bank; None: CUSUMs alone
+
+    def test(self) -> SequentialTest:
+        """A fresh sequential test with this gateway's whitening, shifts and resonators."""
+        return SequentialTest(self.whitening, self.shifts, self.resonators)
 
     def __post_init__(self) -> None:
         m = self.whitening.components
@@ -123,9 +129,19 @@ class Thresholds:
         shifts = sorted({s for c in tests for s in c.shifts})
         orders = sorted({c.whitening.order for c in tests})
         mixed = "" if len(tests) == len(self.gateways) else " (some gateways: their bands)"
+        banks = {c.resonators for c in tests if c.resonators is not None}
+        resonators = ""
+        if banks:
+            f = sorted({v for b in banks for v in b.frequencies})
+            taus = sorted({b.time_constant for b in banks})
+            resonators = (
+                f" and {len(f)} oscillation resonators ({f[0]:.4g}..{f[-1]:.4g} per cycle,"
+                f" time constant {'/'.join(f'{t:g}' for t in taus)} cycles)"
+            )
         return (
-            f"the CUSUM bank on each whitened residual (order {'/'.join(map(str, orders))},"
-            f" shifts {', '.join(f'{v:g}' for v in shifts)}), {k} of {n} cycles{mixed}"
+            f"the CUSUM bank{resonators} on each whitened residual (order"
+            f" {'/'.join(map(str, orders))}, shifts {', '.join(f'{v:g}' for v in shifts)}),"
+            f" {k} of {n} cycles{mixed}"
         )
 
 

@@ -58,7 +58,7 @@ def calibrate(
             observed_sup=sup,
             observed_inf=inf,
             design_fingerprint=design_fingerprint(designs[i]),
-            cusum=None if cusum is None else sequential_calibration(r, start, margin, cusum),
+            cusum=None if cusum is None else sequential_calibration(r, start, margin, cusum, dt),
         )
     return Thresholds(
         gateways=gateways,
@@ -72,18 +72,20 @@ def calibrate(
 
 
 def sequential_calibration(
-    r: FloatArray, start: int, margin: float, settings: CusumSettings
+    r: FloatArray, start: int, margin: float, settings: CusumSettings, frame_period: float
 ) -> GatewayCusum:
     """One gateway's sequential test from its fault-free residuals ``r`` ``(cycles, runs, m)``:
     the whitening fitted after the warm-up ``start``, the statistic's sup over the runs from
     there, and the limit ``(1 + margin) sup`` (the band rule's widening, for a statistic that
     starts at 0)."""
     whitening = fit_whitening([r[start:]], settings.order)
-    statistic = statistic_after(whitening, settings.shifts, r, start)
+    resonators = settings.resonators(frame_period)
+    statistic = statistic_after(whitening, settings.shifts, r, start, resonators)
     sup = statistic[start:].max(axis=(0, 1))
     return GatewayCusum(
         whitening=whitening,
         shifts=settings.shifts,
         limit=(1.0 + margin) * np.maximum(sup, np.finfo(float).tiny),
         observed_sup=sup,
+        resonators=resonators,
     )

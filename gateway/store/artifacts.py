@@ -21,7 +21,7 @@ import numpy as np
 
 from gateway.errors import ConfigError, OutputError, SynthesisError
 from gateway.fdi.decision import Persistence
-from gateway.fdi.sequential import CusumSettings, Whitening
+from gateway.fdi.sequential import CusumSettings, Resonators, Whitening
 from gateway.fdi.telemetry import FaultEpisode, SyncSummary, TimingSummary
 from gateway.fdi.thresholds import GatewayCusum, GatewayThresholds, Thresholds, design_fingerprint
 from gateway.model.system import SystemConfig
@@ -337,8 +337,15 @@ def whitening_from_dict(data: Mapping[str, Any]) -> Whitening:
 
 
 def _cusum_to_dict(c: GatewayCusum) -> dict[str, Any]:
+    oscillation = None
+    if c.resonators is not None:
+        oscillation = {
+            "frequencies": list(c.resonators.frequencies),
+            "time_constant": c.resonators.time_constant,
+        }
     return whitening_to_dict(c.whitening) | {
         "shifts": list(c.shifts),
+        "oscillation": oscillation,  # cycles⁻¹ and cycles
         "limit": c.limit.tolist(),
         "observed_sup": c.observed_sup.tolist(),
     }
@@ -347,11 +354,15 @@ def _cusum_to_dict(c: GatewayCusum) -> dict[str, Any]:
 def _cusum_from_dict(data: dict[str, Any]) -> GatewayCusum:
     whitening = whitening_from_dict(data)
     settings = CusumSettings(order=whitening.order, shifts=tuple(data["shifts"]))
+    oscillation = data.get("oscillation")  # absent in files written before the resonators
     return GatewayCusum(
         whitening=whitening,
         shifts=settings.shifts,
         limit=np.array(data["limit"], dtype=float),
         observed_sup=np.array(data["observed_sup"], dtype=float),
+        resonators=None
+        if oscillation is None
+        else Resonators(tuple(oscillation["frequencies"]), oscillation["time_constant"]),
     )
 
 

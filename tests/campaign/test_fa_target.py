@@ -12,7 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.campaign.fa_target import Exceedances, Scale, allowed_alarms, level_for
+from gateway.campaign.fa_target import (
+    Exceedances,
+    Scale,
+    allowed_alarms,
+    latch_onsets,
+    level_for,
+)
 from gateway.campaign.metrics import alarm_onsets
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence, alarms, exceedances
@@ -55,6 +61,16 @@ def test_cluster_count_equals_the_alarm_latch_on_random_residuals() -> None:
             assert counted == _latch_count(chunks, upper, lower, p)
             checked += 1
     assert checked == 800
+
+
+def test_latch_onsets_count_the_latch_from_the_exceeding_cycles_alone() -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(100):
+        n = int(rng.integers(1, 7))
+        p = Persistence(int(rng.integers(1, n + 1)), n)
+        exceed = rng.random((int(rng.integers(1, 200)), int(rng.integers(1, 5)))) < 0.2
+        expected = sum(alarm_onsets(alarms(exceed[:, [run]], p)) for run in range(exceed.shape[1]))
+        assert latch_onsets(exceed, p) == expected
 
 
 @pytest.mark.parametrize(

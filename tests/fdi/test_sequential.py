@@ -10,12 +10,14 @@ import pytest
 from gateway.errors import ConfigError
 from gateway.fdi.sequential import (
     CusumSettings,
+    Resonators,
     SequentialTest,
     Whitening,
     cusum_statistic,
     fault_signature,
     fit_whitening,
     lorden_delay,
+    resonator_statistic,
     shift_table,
     signature_delay,
     statistic_after,
@@ -103,6 +105,44 @@ def test_a_missing_residual_holds_its_component_until_the_history_is_whole() -> 
     np.testing.assert_allclose(live[:, 0], statistic_after(w, (0.5,), x, 0)[:, 0, 0])
 
 
+def test_live_test_with_resonators_equals_the_offline_statistic() -> None:
+    """Resonators beside the CUSUMs: an oscillation on component 0 from cycle 1,500, a gap
+    in component 1 and a stretch where component 1 is not judged; live and offline agree."""
+    x = _ar_process(4_000, 1, seed=8)
+    w = fit_whitening([x], order=3)
+    res = Resonators.of((90.0, 100.0, 110.0), 0.2, 0.001)  # 200-cycle time constant
+    k = np.arange(x.shape[0])
+    x[1_500:, 0, 0] += 1.5 * np.sin(2 * np.pi * 0.1 * k[1_500:])  # 100 Hz at 1 kHz
+    shifts = (0.2, 1.0)
+    test = SequentialTest(w, shifts, res)
+    live = np.array([test.step(x[i, 0], np.array([True, False]) if i < 900 else None) for i in k])
+    judged_all = statistic_after(w, shifts, x, 0, res)[:, 0]
+    resumed = statistic_after(w, shifts, x, 900, res)[:, 0]
+    np.testing.assert_allclose(live[:, 0], judged_all[:, 0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(live[900:, 1], resumed[900:, 1], rtol=1e-12, atol=1e-12)
+    assert np.all(live[:900, 1] == 0.0)
+    # The resonators, not the CUSUMs, carry the oscillation.
+    cusums = statistic_after(w, shifts, x, 0)[:, 0]
+    assert judged_all[-500:, 0].min() > 3 * cusums[-500:, 0].max()
+
+
+def test_resonators_read_white_noise_as_exponential_and_a_sinusoid_at_its_power() -> None:
+    rng = np.random.default_rng(9)
+    tau = 400.0
+    res = Resonators((0.005,), tau)
+    e = rng.standard_normal((40_000, 16, 1))
+    g = resonator_statistic(e, res)[2_000:]
+    # About Exp(1): mean 1, P(g > 5) = e^-5.
+    assert g.mean() == pytest.approx(1.0, rel=0.08)  # ~3,000 independent stretches
+    assert (g > 5.0).mean() == pytest.approx(math.exp(-5.0), rel=0.3)
+    # A sinusoid of amplitude A at the resonator's frequency: A² tau / 2 in steady state.
+    a = 0.3
+    k = np.arange(20_000)
+    tone = (a * np.sin(2 * np.pi * 0.005 * k))[:, None, None]
+    steady = resonator_statistic(tone, res)[-2_000:, 0, 0]
+    assert steady.mean() == pytest.approx(a * a * tau / 2.0, rel=0.02)
+
+
 def test_the_bank_is_the_largest_of_its_two_sided_cusums() -> None:
     rng = np.random.default_rng(4)
     e = rng.standard_normal((500, 3, 2)) + np.linspace(-1.0, 1.0, 500)[:, None, None]
@@ -172,6 +212,10 @@ def test_a_step_signature_settles_at_the_whitening_gain(
         (lambda: CusumSettings(order=0), r"cusum\.order: expected an integer 1\.\.64, got 0"),
         (lambda: CusumSettings(shifts=()), r"cusum\.shifts: expected residual shifts > 0"),
         (lambda: CusumSettings(shifts=(0.1, -1.0)), r"got \[0\.1, -1\.0\]"),
+        (lambda: CusumSettings(oscillation_hz=(5.0, 0.0)), r"oscillation_hz: expected"),
+        (lambda: CusumSettings(oscillation_time=0.0), r"oscillation_time: expected a time"),
+        (lambda: Resonators.of((400.0, 600.0), 1.0, 0.001), r"half the frame rate, got \[0\.6\]"),
+        (lambda: Resonators((0.1,), 1.0), r"time constant: expected at least 2 cycles"),
         (
             lambda: Whitening(np.zeros(2), np.zeros((3, 1)), np.ones(2)),
             r"expected mean \(m,\), ar \(order, m\) and sigma \(m,\), got \(2,\), \(3, 1\)",

@@ -4,6 +4,8 @@ with cantools from the GW_Status frames, for scenarios written for these tests."
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -52,10 +54,21 @@ def test_the_thresholds_file_keeps_the_sequential_test(
             assert np.array_equal(getattr(a.whitening, name), getattr(b.whitening, name))
         assert np.array_equal(a.limit, b.limit) and np.array_equal(a.observed_sup, b.observed_sup)
         np.testing.assert_allclose(a.limit, 1.25 * a.observed_sup)
+        assert a.resonators is not None and a.resonators == b.resonators
+        assert a.resonators.time_constant == 1000.0 and len(a.resonators.frequencies) == 37
     # What a gateway and the demo say when they start.
     assert loaded.decision() == (
-        "the CUSUM bank on each whitened residual (order 8, shifts 0.01, 0.03, 0.1), 3 of 5 cycles"
+        "the CUSUM bank and 37 oscillation resonators (0.001..0.01 per cycle, time constant"
+        " 1000 cycles) on each whitened residual (order 8, shifts 0.01, 0.03, 0.1), 3 of 5 cycles"
     )
+    # A file written before the resonators: the CUSUMs alone, as they were calibrated.
+    data = json.loads(path.read_text(encoding="utf-8"))
+    for g in data["gateways"]:
+        del g["cusum"]["oscillation"]
+    path.write_text(json.dumps(data), encoding="utf-8")
+    older = load_thresholds(path, system, designs)
+    assert all(g.cusum is not None and g.cusum.resonators is None for g in older.gateways.values())
+    assert older.decision().startswith("the CUSUM bank on each whitened residual (order 8")
 
 
 def test_a_jam_is_one_fault_held_while_it_lasts(
@@ -94,6 +107,38 @@ def test_the_sequential_test_finds_a_small_step_the_bands_miss(
             assert fault_episodes(with_cusum.history(gateway, other)) == 0, (gateway, other)
 
 
+def test_the_resonators_find_an_oscillation_the_cusums_alone_miss(
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    cusum_thresholds: Thresholds,
+) -> None:
+    """An oscillation of 0.03 at 5 Hz on agent 1 for 6 s: its mean is 0, so the CUSUMs see
+    nothing; the 5 Hz resonator finds it, in every gateway, blamed on agent 1 only."""
+    scenario = Scenario(
+        "test-oscillation",
+        duration=8.0,
+        faults=(FaultSpec(1, "oscillation", onset=2.0, size=0.03, frequency_hz=5.0),),
+        seed=47,
+    )
+    onset = round(2.0 / system.frame_period)
+    cusums_alone = dataclasses.replace(
+        cusum_thresholds,
+        gateways={
+            i: dataclasses.replace(g, cusum=dataclasses.replace(g.cusum, resonators=None))
+            for i, g in cusum_thresholds.gateways.items()
+            if g.cusum is not None
+        },
+    )
+    with_resonators = tapped_run(system, designs, cusum_thresholds, scenario)
+    without = tapped_run(system, designs, cusums_alone, scenario)
+    for gateway in system.agent_ids:
+        assert _first_fault(without.history(gateway, 1)) is None, gateway
+        first = _first_fault(with_resonators.history(gateway, 1))
+        assert first is not None and onset <= first < onset + 4_000, (gateway, first)
+        for other in (2, 3):
+            assert fault_episodes(with_resonators.history(gateway, other)) == 0, (gateway, other)
+
+
 def test_calibrate_cli_writes_the_sequential_test(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], system: SystemConfig
 ) -> None:
@@ -110,6 +155,19 @@ def test_calibrate_cli_writes_the_sequential_test(
     assert all(
         g.cusum is not None and g.cusum.shifts == (0.02, 0.2) for g in loaded.gateways.values()
     )
+    again = ["--decision", "cusum", "--cusum-oscillation-hz", "2,5", "--out", str(out)]
+    assert main([*args, *again, "--cusum-oscillation-time", "0.5"]) == 0
+    assert "2 resonators 2..5 Hz, 0.5 s" in capsys.readouterr().out
+    loaded = load_thresholds(out, system, load_designs(design, system))
+    for g in loaded.gateways.values():
+        assert g.cusum is not None and g.cusum.resonators is not None
+        assert g.cusum.resonators.frequencies == (0.002, 0.005)
+        assert g.cusum.resonators.time_constant == 500.0
+    none = ["--decision", "cusum", "--cusum-oscillation-hz", "none", "--out", str(out)]
+    assert main([*args, *none]) == 0
+    assert "no resonators" in capsys.readouterr().out
+    loaded = load_thresholds(out, system, load_designs(design, system))
+    assert all(g.cusum is not None and g.cusum.resonators is None for g in loaded.gateways.values())
 
 
 @pytest.mark.parametrize("shifts", ["0.1,-1", "x", ""])
