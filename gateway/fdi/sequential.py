@@ -330,6 +330,7 @@ class SequentialTest:
         )
         self._norm = 0.0 if resonators is None else resonators.norm
         self._z = np.zeros((bank, m), dtype=complex)
+        self._abs = np.zeros((bank, m))
 
     def reset(self, component: int) -> None:
         """Forget a component's history and evidence (its statistic is 0 until ``order``
@@ -370,8 +371,8 @@ class SequentialTest:
             z[:, ~judged] = 0.0
         out = g.max(axis=0)
         if z.shape[0]:
-            power = z.real * z.real + z.imag * z.imag
-            np.maximum(out, self._norm * power.max(axis=0), out=out)
+            peak = np.abs(z, out=self._abs).max(axis=0)
+            np.maximum(out, self._norm * peak * peak, out=out)
         return np.asarray(out)
 
 
