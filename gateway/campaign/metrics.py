@@ -105,6 +105,15 @@ class FalseAlarmRate:
 
         return float(chi2.ppf(0.95, 2 * (self.count + 1)) / 2.0 / self.hours)
 
+    def to_dict(self) -> dict[str, float]:
+        """What the summary keeps: count, hours, per hour and its 95 % bound."""
+        return {
+            "count": self.count,
+            "hours": self.hours,
+            "per_hour": self.per_hour,
+            "upper95_per_hour": self.upper95,
+        }
+
 
 def detection_rate(rows: Sequence[RunOutcome]) -> float:
     return sum(r.detected_at is not None for r in rows) / len(rows) if rows else float("nan")

@@ -142,13 +142,8 @@ def summarise(campaign: Campaign, agent_ids: Sequence[int], run: CampaignRun) ->
             "curves": _curves(campaign, run, m),
             "false_alarms": None
             if fa is None
-            else {
-                "count": fa.count,
-                "hours": fa.hours,
-                "per_hour": fa.per_hour,
-                "upper95_per_hour": fa.upper95,
-                "per_agent": dict(zip([str(j) for j in agent_ids], per_agent, strict=True)),
-            },
+            else fa.to_dict()
+            | {"per_agent": dict(zip([str(j) for j in agent_ids], per_agent, strict=True))},
             "kinds": kinds,
             "all": _cell([r for rs in all_rows.values() for r in rs]),
             "confusion": {str(j): row for j, row in confusion(all_rows, agent_ids).items()},
@@ -222,14 +217,7 @@ def _curves(campaign: Campaign, run: CampaignRun, method: str) -> list[dict[str,
             {
                 "ratio": ratio,
                 "target": campaign.false_alarm_target * ratio,
-                "false_alarms": None
-                if fa is None
-                else {
-                    "count": fa.count,
-                    "hours": fa.hours,
-                    "per_hour": fa.per_hour,
-                    "upper95_per_hour": fa.upper95,
-                },
+                "false_alarms": None if fa is None else fa.to_dict(),
                 "kinds": cells,
             }
         )
