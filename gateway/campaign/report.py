@@ -213,10 +213,13 @@ def _curves(campaign: Campaign, run: CampaignRun, method: str) -> list[dict[str,
                     "p95_delay": p95,
                 }
         fa = FalseAlarmRate(count, hours) if hours > 0 else None
+        sweep = run.calibration.get("methods", {}).get(method, {}).get("sweep", [])
         curves.append(
             {
                 "ratio": ratio,
                 "target": campaign.false_alarm_target * ratio,
+                # Agents whose level is at the floor of the kept exceedances (below their share).
+                "at_floor": bool(li < len(sweep) and any(sweep[li]["at_floor"])),
                 "false_alarms": None if fa is None else fa.to_dict(),
                 "kinds": cells,
             }
@@ -539,7 +542,9 @@ def curves_section(campaign: Campaign, summary: Mapping[str, Any]) -> list[str]:
         " then rated on the same validation and fault runs: the validated false alarms per"
         " hour (exact one-sided 95 % bound) against the detection rate and the mean / p95"
         " delay (s, of the detected runs), over all faulty agents. The methods are compared at"
-        " an equal false-alarm rate by reading across the rows whose validated rates match.",
+        " an equal false-alarm rate by reading across the rows whose validated rates match."
+        " `*`: some agent's level is at the floor of the kept exceedances at that target (it"
+        " runs below its share).",
         "",
     ]
     for family in campaign.faults:
@@ -557,7 +562,7 @@ def curves_section(campaign: Campaign, summary: Mapping[str, Any]) -> list[str]:
                 rows.append(
                     [
                         m,
-                        f"{point['target']:g}",
+                        f"{point['target']:g}{'*' if point.get('at_floor') else ''}",
                         "-"
                         if fa is None
                         else f"{fa['per_hour']:.3g} (≤ {fa['upper95_per_hour']:.3g})",
