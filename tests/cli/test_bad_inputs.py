@@ -352,7 +352,7 @@ CASES: list[tuple[str, Argv, list[str]]] = [
     ),
     (
         "evaluate-seed-count-huge",
-        campaign("count: 480", "count: 1000000000"),
+        campaign("first: 5000, count: 1440", "first: 5000, count: 1000000000"),
         ["seeds.validation.count: expected 1..100,000 seeds"],
     ),
     ("evaluate-size-nan", campaign("[0.003, 0.01, 0.03, 0.1]", "[.nan]"), ["sizes[0]", "finite"]),
@@ -373,7 +373,10 @@ CASES: list[tuple[str, Argv, list[str]]] = [
     ),
     (
         "evaluate-batch-too-large",
-        campaign("count: 180, duration: 61.0", "count: 2000, duration: 61.0"),
+        # A batch of 40 calibration runs of 900 s: 108 M samples.
+        campaign(
+            "first: 1000, count: 1440, duration: 61.0", "first: 1000, count: 80, duration: 900.0"
+        ),
         ["seeds.calibration: expected at most 100,000,000 samples"],
     ),
     ("evaluate-name-a-path", campaign("name: three", "name: ../../x"), ["name: expected letters"]),
