@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -809,6 +809,17 @@ CURVE_FIGURES = (
 )
 
 
+def _size_panels(axes: Any, families: Sequence[Any]) -> Iterator[tuple[Any, Any, float]]:
+    """``(panel, family, size)`` of a grid with a row per fault family and a column per size;
+    the panels past a family's last size are switched off."""
+    for r, family in enumerate(families):
+        for c, ax in enumerate(axes[r]):
+            if c >= len(family.sizes):
+                ax.axis("off")
+                continue
+            yield ax, family, family.sizes[c]
+
+
 def _curve_figures(
     plt: Any, campaign: Campaign, summary: Mapping[str, Any], out: Path
 ) -> list[Path]:
@@ -829,32 +840,26 @@ def _curve_figures(
             squeeze=False,
             layout="constrained",
         )
-        for r, family in enumerate(families):
-            for c in range(ncols):
-                ax = axes[r][c]
-                if c >= len(family.sizes):
-                    ax.axis("off")
-                    continue
-                size = family.sizes[c]
-                for m, curves in methods.items():
-                    xs, ys = [], []
-                    for point in curves:
-                        fa, cell = point["false_alarms"], point["kinds"][family.kind][repr(size)]
-                        v = cell[field_name]
-                        if fa is None or v is None or fa["per_hour"] <= 0 or math.isnan(v):
-                            continue
-                        xs.append(fa["per_hour"])
-                        ys.append(100.0 * v if field_name == "detection_rate" else v)
-                    if xs:
-                        ax.plot(xs, ys, marker="o", markersize=3, label=m)
-                if target is not None:
-                    ax.axvline(target, color="grey", linestyle=":", linewidth=1)
-                ax.set_xscale("log")
-                if field_name == "detection_rate":
-                    ax.set_ylim(-3, 103)
-                ax.set_title(size_label(family.kind, size), fontsize=7)
-                ax.tick_params(labelsize=6)
-                ax.grid(alpha=0.3)
+        for ax, family, size in _size_panels(axes, families):
+            for m, curves in methods.items():
+                xs, ys = [], []
+                for point in curves:
+                    fa, cell = point["false_alarms"], point["kinds"][family.kind][repr(size)]
+                    v = cell[field_name]
+                    if fa is None or v is None or fa["per_hour"] <= 0 or math.isnan(v):
+                        continue
+                    xs.append(fa["per_hour"])
+                    ys.append(100.0 * v if field_name == "detection_rate" else v)
+                if xs:
+                    ax.plot(xs, ys, marker="o", markersize=3, label=m)
+            if target is not None:
+                ax.axvline(target, color="grey", linestyle=":", linewidth=1)
+            ax.set_xscale("log")
+            if field_name == "detection_rate":
+                ax.set_ylim(-3, 103)
+            ax.set_title(size_label(family.kind, size), fontsize=7)
+            ax.tick_params(labelsize=6)
+            ax.grid(alpha=0.3)
         handles, labels = axes[0][0].get_legend_handles_labels()
         if handles:
             fig.legend(handles, labels, loc="outside upper right", fontsize=7, ncols=len(labels))
@@ -920,42 +925,36 @@ def _confusion_by_size_figure(
         layout="constrained",
     )
     image = None
-    for r, family in enumerate(families):
-        for c in range(ncols):
-            ax = axes[r][c]
-            if c >= len(family.sizes):
-                ax.axis("off")
-                continue
-            size = family.sizes[c]
-            cell = cells[size_label(family.kind, size)]
-            percent = np.full((len(faulty), len(cols)), np.nan)
-            for i, j in enumerate(faulty):
-                runs = cell["runs"].get(str(j), 0)
-                row = cell["confusion"].get(str(j))
-                if row is not None:
-                    pct = percent_of_runs(row, runs)
-                    percent[i] = [pct[b] for b in cols]
-            image = ax.imshow(percent, cmap="Blues", vmin=0, vmax=100, aspect="auto")
-            for i in range(len(faulty)):
-                for k in range(len(cols)):
-                    v = percent[i, k]
-                    ax.text(
-                        k,
-                        i,
-                        "-" if np.isnan(v) else f"{v:.0f}%",
-                        ha="center",
-                        va="center",
-                        fontsize=6,
-                        color="white" if v > 60 else "black",
-                    )
-            ax.set_xticks(range(len(cols)), [f"agent {b}" if b != NONE else b for b in cols])
-            ax.set_yticks(range(len(faulty)), [f"agent {j}" for j in faulty])
-            ax.tick_params(labelsize=6, length=0)
-            ax.tick_params(axis="x", labelrotation=45)
-            ax.set_title(
-                f"{family.kind}\n{size_text(size)} [{SIZE_UNITS.get(family.kind, '-')}]",
-                fontsize=7,
-            )
+    for ax, family, size in _size_panels(axes, families):
+        cell = cells[size_label(family.kind, size)]
+        percent = np.full((len(faulty), len(cols)), np.nan)
+        for i, j in enumerate(faulty):
+            runs = cell["runs"].get(str(j), 0)
+            row = cell["confusion"].get(str(j))
+            if row is not None:
+                pct = percent_of_runs(row, runs)
+                percent[i] = [pct[b] for b in cols]
+        image = ax.imshow(percent, cmap="Blues", vmin=0, vmax=100, aspect="auto")
+        for i in range(len(faulty)):
+            for k in range(len(cols)):
+                v = percent[i, k]
+                ax.text(
+                    k,
+                    i,
+                    "-" if np.isnan(v) else f"{v:.0f}%",
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                    color="white" if v > 60 else "black",
+                )
+        ax.set_xticks(range(len(cols)), [f"agent {b}" if b != NONE else b for b in cols])
+        ax.set_yticks(range(len(faulty)), [f"agent {j}" for j in faulty])
+        ax.tick_params(labelsize=6, length=0)
+        ax.tick_params(axis="x", labelrotation=45)
+        ax.set_title(
+            f"{family.kind}\n{size_text(size)} [{SIZE_UNITS.get(family.kind, '-')}]",
+            fontsize=7,
+        )
     fig.supxlabel("blamed (alarm up during the fault)", fontsize=8)
     fig.supylabel("faulty agent", fontsize=8)
     fig.suptitle(
