@@ -27,6 +27,7 @@ import pytest
 
 from gateway.bus.codec import default_dbc_path
 from gateway.cli import main
+from gateway.runtime.node import WatchdogTiming
 from gateway.store.config import preset_path
 
 pytestmark = pytest.mark.vcan
@@ -348,15 +349,21 @@ def status_history(
 def assert_replay_gives_the_live_verdicts(rig: Rig) -> None:
     """``hil-fdi replay`` of candump's log (can-utils' own file, of separate processes on a real
     SocketCAN bus) sends the same GW_Status frames, byte for byte and in order, as the live
-    gateways did, up to the last SYNC (after it, the FCC-lost watchdog's frames depend on live
-    scheduling)."""
+    gateways did, up to the last SYNC and the statuses that answer it.
+
+    The window ends one period short of the FCC-lost timeout after the last SYNC (1.52 s at
+    80 ms). The watchdog's frames, whose times depend on live scheduling, cannot come before a
+    whole timeout after it, live or replayed. The last cycle's statuses come when its position
+    frames have been handled, which in the VM took up to 262 ms: two CI runs saw a live status
+    fall just outside a window of two periods while its replay fell inside."""
     out = rig.workdir / "candump.replay.log"
     argv = ["replay", str(rig.log), "--config", str(CONFIG), "--design", str(rig.design)]
     argv += ["--thresholds", str(rig.thresholds), "--out", str(out)]
     argv += ["--deadline-cycles", str(DEADLINE_CYCLES), "--warmup-cycles", str(WARMUP_CYCLES)]
     assert main(argv) == 0
     live, replayed = read_candump(rig.log), read_candump(out)
-    end = max(t for t, fid, _ in live if fid == 0x100) + 2 * PERIOD
+    last_sync = max(t for t, fid, _ in live if fid == 0x100)
+    end = last_sync + WatchdogTiming.for_period(PERIOD).sync_timeout - PERIOD
     for gateway in (1, 2, 3):
         fid = dbc().get_message_by_name(f"GW_Status_{gateway}").frame_id
         a = [data for t, f, data in live if f == fid and t <= end]
@@ -377,8 +384,8 @@ def replay_difference(
     """Where the live and replayed status frames of ``fid`` part, and what candump logged
     from the SYNC before that frame on: what it takes to tell a replay defect from a log that
     lacks a frame the live gateway had."""
-    a = [(t, data) for t, f, data in live if f == fid]
-    b = [(t, data) for t, f, data in replayed if f == fid]
+    a = [(t, data) for t, f, data in live if f == fid and t <= end]
+    b = [(t, data) for t, f, data in replayed if f == fid and t <= end]
     first = next(
         (n for n, (x, y) in enumerate(zip(a, b, strict=False)) if x[1] != y[1]), min(len(a), len(b))
     )
