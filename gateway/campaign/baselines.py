@@ -266,11 +266,14 @@ class SequentialDetector:
         )
 
 
-def residuals_by_method(dets: Sequence[Detector], record: Record) -> dict[str, FloatArray]:
+def residuals_by_method(
+    dets: Sequence[Detector], record: Record, deployed: dict[int, FloatArray] | None = None
+) -> dict[str, FloatArray]:
     """Every detector's residual of ``record``, by name; the deployed filter's residual is
-    computed once for the deployed method and the CUSUM bank on it."""
+    computed once for the deployed method and the CUSUM bank on it. ``deployed``: the deployed
+    residuals of ``record`` already computed, by the identity of their designs (filled in)."""
     out: dict[str, FloatArray] = {}
-    deployed: dict[int, FloatArray] = {}  # by the designs' identity
+    deployed = {} if deployed is None else deployed
     for det in dets:
         if isinstance(det, DeployedFilter | SequentialDetector):
             key = id(det.designs)

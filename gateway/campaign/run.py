@@ -382,16 +382,20 @@ def _reference(
     )
     warm = round(campaign.warmup / system.frame_period)
     records = list(_records(unit, system))
+    # The deployed residual of each run, by the designs' identity: computed once, for the
+    # whitening and for the methods' scales.
+    deployed: list[dict[int, FloatArray]] = [{} for _ in records]
     whitening = None
     if "cusum" in campaign.methods:
-        deployed = DeployedFilter(discrete)
-        chunks = (deployed.residuals(record)[warm:] for record in records)
+        for record, known in zip(records, deployed, strict=True):
+            known[id(discrete)] = DeployedFilter(discrete).residuals(record)
+        chunks = (known[id(discrete)][warm:] for known in deployed)
         whitening = fit_whitening(chunks, campaign.cusum.order)
     ctx = UnitContext.for_campaign(campaign, system, discrete, paper, Reference(whitening, {}))
     dets = detectors(ctx)
     residuals: dict[str, list[FloatArray]] = {d.name: [] for d in dets}
-    for record in records:
-        for name, r in residuals_by_method(dets, record).items():
+    for record, known in zip(records, deployed, strict=True):
+        for name, r in residuals_by_method(dets, record, known).items():
             residuals[name].append(r[warm:])
     scales = {
         d.name: Scale.of(np.concatenate(residuals.pop(d.name), axis=1), one_sided=d.one_sided)

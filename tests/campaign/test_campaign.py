@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from gateway.campaign import baselines
 from gateway.campaign.baselines import Bands
 from gateway.campaign.fa_target import allowed_alarms
 from gateway.campaign.load import campaign_from_mapping, load_campaign, resolve_system
@@ -208,12 +209,24 @@ def test_a_targeted_campaign_rates_every_method_against_lordens_bound(
 
 
 def test_the_reference_is_kept_and_remade_when_its_inputs_change(
-    tmp_path: Path, system: SystemConfig, designs: dict[int, FilterDesign]
+    tmp_path: Path,
+    system: SystemConfig,
+    designs: dict[int, FilterDesign],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     campaign = _tiny()
     out = _prepared(tmp_path / "out", system, designs)
     said: list[str] = []
+    filtered: list[int] = []  # runs of the deployed filter, once per batch of runs
+    deployed = baselines._filter_residuals
+
+    def counted(*args: Any) -> Any:
+        filtered.append(1)
+        return deployed(*args)
+
+    monkeypatch.setattr(baselines, "_filter_residuals", counted)
     first = _reference(campaign, system, designs, None, out, said.append)
+    with_cusum = len(filtered)
     again = _reference(campaign, system, designs, None, out, said.append)
     assert first.whitening is not None and again.whitening is not None
     assert len([s for s in said if "fitting the cusum whitening" in s]) == 1
@@ -230,8 +243,11 @@ def test_the_reference_is_kept_and_remade_when_its_inputs_change(
     assert refit.whitening is not None and refit.whitening.order == 3
     assert len([s for s in said if "fitting the cusum whitening" in s]) == 2
     without = dataclasses.replace(campaign, methods=("discrete",))
+    filtered.clear()
     plain = _reference(without, system, designs, None, out, said.append)
     assert plain.whitening is None and sorted(plain.scales) == ["discrete"]
+    # The whitening and the cusum scale reuse the deployed residual the discrete scale needs.
+    assert with_cusum == len(filtered) > 0
 
 
 @pytest.fixture(scope="session")
