@@ -346,24 +346,32 @@ def status_history(
     ]
 
 
+def end_of_loop(frames: list[tuple[float, int, bytes]]) -> float:
+    """The end of the loop in a candump log: one period short of the FCC-lost timeout after
+    the last SYNC (1.52 s at 80 ms).
+
+    After it the gateways' watchdog rightly reports the FCC lost, at times that depend on live
+    scheduling: its frames cannot come before a whole timeout after the last SYNC, live or
+    replayed. The statuses that answer the last SYNCs come when their position frames have
+    been handled, which in the VM took up to 262 ms: two CI runs saw a live status fall just
+    outside a window of two periods while its replay fell inside."""
+    last_sync = max(t for t, fid, _ in frames if fid == 0x100)
+    return last_sync + WatchdogTiming.for_period(PERIOD).sync_timeout - PERIOD
+
+
 def assert_replay_gives_the_live_verdicts(rig: Rig) -> None:
     """``hil-fdi replay`` of candump's log (can-utils' own file, of separate processes on a real
     SocketCAN bus) sends the same GW_Status frames, byte for byte and in order, as the live
     gateways did, up to the last SYNC and the statuses that answer it.
 
-    The window ends one period short of the FCC-lost timeout after the last SYNC (1.52 s at
-    80 ms). The watchdog's frames, whose times depend on live scheduling, cannot come before a
-    whole timeout after it, live or replayed. The last cycle's statuses come when its position
-    frames have been handled, which in the VM took up to 262 ms: two CI runs saw a live status
-    fall just outside a window of two periods while its replay fell inside."""
+    The window is :func:`end_of_loop`'s."""
     out = rig.workdir / "candump.replay.log"
     argv = ["replay", str(rig.log), "--config", str(CONFIG), "--design", str(rig.design)]
     argv += ["--thresholds", str(rig.thresholds), "--out", str(out)]
     argv += ["--deadline-cycles", str(DEADLINE_CYCLES), "--warmup-cycles", str(WARMUP_CYCLES)]
     assert main(argv) == 0
     live, replayed = read_candump(rig.log), read_candump(out)
-    last_sync = max(t for t, fid, _ in live if fid == 0x100)
-    end = last_sync + WatchdogTiming.for_period(PERIOD).sync_timeout - PERIOD
+    end = end_of_loop(live)
     for gateway in (1, 2, 3):
         fid = dbc().get_message_by_name(f"GW_Status_{gateway}").frame_id
         a = [data for t, f, data in live if f == fid and t <= end]
@@ -414,8 +422,7 @@ def test_processes_on_vcan0_detect_and_isolate_every_fault(rig: Rig) -> None:
     frames = read_candump(rig.log)
     print(f"candump -L {CHANNEL}: {len(frames)} frames logged")
     onsets = {1: 60, 2: 100, 3: 140}  # 4.8, 8.0, 11.2 s at 12.5 Hz
-    # After the last SYNC the gateways' watchdog rightly reports the FCC lost: not this test.
-    end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
+    end = end_of_loop(frames)
     for gateway in (1, 2, 3):
         for agent, onset in onsets.items():
             h = status_history(frames, gateway, agent)
@@ -499,7 +506,7 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
     for gateway in (1, 2, 3):  # what each gateway counted: missing, invalid, jumps, reordered
         print(gateway_log_on(rig, gateway, ("alive-counter jumps",)))
     frames = read_candump(rig.log)
-    end = max(t for t, fid, _ in frames if fid == 0x100) + 2 * PERIOD
+    end = end_of_loop(frames)
     for gateway in (1, 2, 3):
         h = status_history(frames, gateway, 2)
         before = [s for c, t, s in h if 30 < c and t < killed]
