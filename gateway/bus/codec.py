@@ -166,18 +166,11 @@ def _missing_for_agents(db: cantools.database.can.Database, agents: Sequence[int
             if f"{kind}_{q}" not in names
         ]
     for q in agents:
-        status = f"GW_Status_{q}"
-        if status in names:
-            lacking = [f"State_A{j}" for j in agents if f"State_A{j}" not in signals(status)]
-            if lacking:
-                missing.append(f"{status}.{{{', '.join(lacking)}}}")
-        residual = f"GW_Residual_{q}"
-        if residual in names:
-            # as _compile_residual: a gateway monitors itself and at most all the others
-            needed = [f"R{n}" for n in range(1, len(agents) + 1)]
-            lacking = [name for name in needed if name not in signals(residual)]
-            if lacking:
-                missing.append(f"{residual}.{{{', '.join(lacking)}}}")
+        # a gateway's frames are sized to the agents it monitors: its own agent at least
+        # (which others, the gateway checks against its topology: status_slots)
+        for frame, signal in ((f"GW_Status_{q}", f"State_A{q}"), (f"GW_Residual_{q}", "R1")):
+            if frame in names and signal not in signals(frame):
+                missing.append(f"{frame}.{{{signal}}}")
     return missing
 
 
@@ -361,6 +354,19 @@ class FrameCodec:
                 slots.append(int(match.group(1)))
         return tuple(sorted(slots))
 
+    def _slot_mask(
+        self, message: cantools.database.can.Message, name: str, slots: Sequence[int]
+    ) -> _Field:
+        """A mask signal with a bit per state slot (``FaultMask``, ``TestFailed``, ...)."""
+        field = self._field(message, name)
+        width = field.mask.bit_length()
+        if field.sign_bit or width != len(slots):
+            raise ConfigError(
+                f"{self.path}: {message.name}.{name}: expected an unsigned signal of"
+                f" {len(slots)} bits (one per state slot {list(slots)}), got {width} bits"
+            )
+        return field
+
     def _compile_command(self) -> _Layout:
         message = self._message("FCC_Command")
         fields = [self._counter(message, "Alive"), self._counter(message, "Cycle")]
@@ -395,17 +401,10 @@ class FrameCodec:
 
     def _compile_status(self, agent: int) -> _Layout:
         message = self._message(f"GW_Status_{agent}")
-        slots = tuple(sorted(set(self._slots(message, "State_A")) | set(self.agents)))
+        slots = self._slots(message, "State_A")
         fields = [self._counter(message, "Alive"), self._counter(message, "Cycle")]
         fields += [self._enum(message, f"State_A{q}", AgentState) for q in slots]
-        mask = self._field(message, "FaultMask")
-        if max(slots) > mask.mask.bit_length():
-            raise ConfigError(
-                f"{self.path}: {message.name}.FaultMask: expected at least {max(slots)} bits"
-                f" (one per state slot), got {mask.mask.bit_length()}"
-            )
-        fields.append(mask)
-        fields.append(self._field(message, "TestFailed"))
+        fields += [self._slot_mask(message, name, slots) for name in ("FaultMask", "TestFailed")]
         return _Layout(
             message.name,
             message.frame_id,
@@ -418,10 +417,12 @@ class FrameCodec:
 
     def _compile_consensus(self) -> _Layout:
         message = self._message(CONSENSUS)
-        slots = tuple(sorted(set(self._slots(message, "State_A")) | set(self.agents)))
+        slots = self._slots(message, "State_A")
         fields = [self._counter(message, "Alive"), self._counter(message, "Cycle")]
         fields += [self._enum(message, f"State_A{q}", AgentState) for q in slots]
-        fields += [self._field(message, name) for name in ("FaultMask", "Disagreeing", "Silent")]
+        fields += [
+            self._slot_mask(message, name, slots) for name in ("FaultMask", "Disagreeing", "Silent")
+        ]
         return _Layout(
             message.name,
             message.frame_id,
@@ -434,9 +435,7 @@ class FrameCodec:
 
     def _compile_residual(self, agent: int) -> _Layout:
         message = self._message(f"GW_Residual_{agent}")
-        # A gateway monitors itself and at most all the other agents.
-        needed = range(1, len(self.agents) + 1)
-        slots = tuple(sorted(set(self._slots(message, "R")) | set(needed)))
+        slots = self._slots(message, "R")
         if slots != tuple(range(1, len(slots) + 1)):
             raise ConfigError(
                 f"{self.path}: {message.name}: expected residual signals R1..R{len(slots)},"
@@ -732,6 +731,9 @@ class FrameCodec:
             Bit ``q-1`` set for each agent ``q`` whose per-cycle decision failed this cycle
             (the states carry the confirmed verdicts).
 
+        The frame's masks have a bit per slot (the ``n``-th ``State_A`` signal), not per agent
+        id; the codec maps between the two.
+
         Returns
         -------
         Encoded
@@ -740,20 +742,23 @@ class FrameCodec:
         Raises
         ------
         BadFrameError
-            ``kind="range"`` for an unknown slot or an undefined state, ``kind="format"`` for
-            a ``fault_mask`` that contradicts ``states``.
+            ``kind="range"`` for an unknown slot, an undefined state or a ``test_failed`` bit
+            of an agent without a slot, ``kind="format"`` for a ``fault_mask`` that
+            contradicts ``states``.
         """
         layout = self._layout("status", agent)
         values = self._state_codes(layout, states)
         derived = _fault_mask(layout.slots, values)
-        if fault_mask is not None and fault_mask != derived:
+        if fault_mask is not None and fault_mask != _agent_bits(layout.slots, derived):
             raise BadFrameError(
                 "format",
                 layout.name,
                 layout.frame_id,
-                f"FaultMask: expected {derived:#08b} from the states, got {fault_mask:#08b}",
+                f"FaultMask: expected {_agent_bits(layout.slots, derived):#08b} (bit q-1 for"
+                f" agent q) from the states, got {fault_mask:#08b}",
             )
-        return Encoded(self._pack(layout, [alive, cycle, *values, derived, test_failed]), ())
+        failed = _slot_bits(layout, "TestFailed", test_failed)
+        return Encoded(self._pack(layout, [alive, cycle, *values, derived, failed]), ())
 
     def encode_consensus(
         self,
@@ -781,7 +786,7 @@ class FrameCodec:
                     layout.frame_id,
                     f"{name}: expected gateways 1..{width}, got {sorted(gateways)}",
                 )
-            masks.append(sum(1 << (g - 1) for g in set(gateways)))
+            masks.append(_slot_bits(layout, name, sum(1 << (g - 1) for g in set(gateways))))
         derived = _fault_mask(layout.slots, values)
         return Encoded(self._pack(layout, [alive, cycle, *values, derived, *masks]), ())
 
@@ -802,6 +807,10 @@ class FrameCodec:
             # The State_A fields follow the Alive and Cycle counters.
             values[index] = self._code(layout, layout.fields[2 + index], state)
         return values
+
+    def status_slots(self, agent: int) -> tuple[int, ...]:
+        """The agents ``GW_Status_<agent>`` has a ``State_A<j>`` slot for (ascending)."""
+        return self._layout("status", agent).slots
 
     def residual_capacity(self, agent: int) -> int:
         """How many residual components ``GW_Residual_<agent>`` holds (``R1..Rn``)."""
@@ -960,7 +969,8 @@ class FrameCodec:
                 "format",
                 layout.name,
                 layout.frame_id,
-                f"FaultMask: expected {derived:#08b} from the states, got {mask:#08b}",
+                f"FaultMask: expected {derived:#08b} from the states (bit n for the n-th slot),"
+                f" got {mask:#08b}",
             )
         return {q: _AGENT_STATE[v] for q, v in zip(layout.slots, values, strict=True)}
 
@@ -973,15 +983,23 @@ class FrameCodec:
             cycle=raws[1],
             alive=raws[0],
             states=FrameCodec._states(layout, raws[2:-2], mask),
-            fault_mask=mask,
-            test_failed=test_failed,
+            fault_mask=_agent_bits(layout.slots, mask),
+            test_failed=_agent_bits(layout.slots, test_failed),
         )
 
     @staticmethod
     def _build_consensus(layout: _Layout, raws: list[int]) -> Frame:
         mask, disagreeing, silent = raws[-3:]
         states = FrameCodec._states(layout, raws[2:-3], mask)
-        return ConsensusFrame(raws[1], raws[0], states, mask, disagreeing, silent)
+        slots = layout.slots
+        return ConsensusFrame(
+            raws[1],
+            raws[0],
+            states,
+            _agent_bits(slots, mask),
+            _agent_bits(slots, disagreeing),
+            _agent_bits(slots, silent),
+        )
 
     @staticmethod
     def _build_residual(layout: _Layout, raws: list[int]) -> Frame:
@@ -1005,8 +1023,36 @@ def _raw_bound(x: float, outward: Callable[[float], int]) -> int:
 
 
 def _fault_mask(slots: Sequence[int], values: Sequence[int]) -> int:
+    """``FaultMask`` as sent: bit ``n`` for the ``n``-th state slot in FAULT."""
     mask = 0
-    for q, value in zip(slots, values, strict=True):
+    for n, value in enumerate(values):
         if value == AgentState.FAULT:
-            mask |= 1 << (q - 1)
+            mask |= 1 << n
     return mask
+
+
+def _agent_bits(slots: Sequence[int], slot_bits: int) -> int:
+    """A frame's bit-per-slot mask as bits per agent (bit ``q - 1`` for agent ``q``)."""
+    if not slot_bits:
+        return 0
+    return sum(1 << (q - 1) for n, q in enumerate(slots) if slot_bits >> n & 1)
+
+
+def _slot_bits(layout: _Layout, name: str, agent_bits: int) -> int:
+    """Bits per agent (bit ``q - 1`` for agent ``q``) as the frame's bit-per-slot mask;
+    ``BadFrameError`` for an agent without a slot in the frame."""
+    if not agent_bits:
+        return 0
+    bits = 0
+    for n, q in enumerate(layout.slots):
+        if agent_bits >> (q - 1) & 1:
+            bits |= 1 << n
+    if _agent_bits(layout.slots, bits) != agent_bits:
+        raise BadFrameError(
+            "range",
+            layout.name,
+            layout.frame_id,
+            f"{name}: expected bits of the agents {list(layout.slots)} (bit q-1 for agent q),"
+            f" got {agent_bits:#b}",
+        )
+    return bits

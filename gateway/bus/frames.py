@@ -84,8 +84,8 @@ class PositionFrame:
 class StatusFrame:
     """``GW_Status_q``: the verdicts of gateway ``agent`` about every agent slot of the frame.
 
-    ``states`` holds every slot of the frame (1..6 in ``hil_fdi.dbc``), including those the
-    gateway reports as ``NOT_MONITORED``.
+    ``states`` holds every slot of the frame: one per agent the gateway monitors. The masks
+    are bits per agent (bit ``q - 1`` for agent ``q``), whatever the frame's slot order.
     """
 
     agent: int
@@ -113,7 +113,8 @@ class ResidualFrame:
 @dataclass(frozen=True, slots=True)
 class ConsensusFrame:
     """``FDI_Consensus``: the arbiter's consolidated verdict about every agent slot, and the
-    gateways (bit ``g-1``) that disagree or are silent."""
+    gateways that disagree or are silent (every mask a bit per agent: bit ``g-1`` for
+    gateway or agent ``g``)."""
 
     cycle: int
     alive: int

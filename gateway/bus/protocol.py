@@ -28,8 +28,9 @@ class EcuStatus(IntEnum):
 class AgentState(IntEnum):
     """A gateway's verdict about one agent: ``State_Aq`` of its status frame.
 
-    The monitor decides the first five; ``NOT_MONITORED`` fills the slots of agents outside
-    the gateway's neighbourhood.
+    The monitor decides the first five; ``NOT_MONITORED`` stands for an agent outside the
+    gateway's neighbourhood (its status frame has no slot for it) and for a slot not given
+    to an encoder.
     """
 
     OK = 0

@@ -7,6 +7,7 @@ Subcommands (``hil-fdi <command> --help`` explains each):
   calibrate  thresholds (41) from fault-free Monte Carlo runs
   simulate   the paper's scenario offline: detection table, PNG figures, Rerun recording
   evaluate   a diagnosis quality campaign: methods side by side, Markdown report, PNGs
+  dbc        the bus description (DBC) of a system configuration
   fcc        simulated flight-control computer (sends the commands: the loop's SYNC)
   ecu        simulated actuator ECU (answers each command with its position)
   gateway    the diagnostic gateway of one agent (fault-status frames, recording)
@@ -37,6 +38,7 @@ from gateway.cli import (
     arbiter,
     bench,
     calibrate,
+    dbc,
     demo,
     design,
     ecu,
@@ -68,6 +70,7 @@ COMMANDS: tuple[Command, ...] = (
     calibrate,
     simulate,
     evaluate,
+    dbc,
     fcc,
     ecu,
     gateway,

@@ -39,7 +39,7 @@ from gateway.bus.embedded import EmbeddedBus
 from gateway.bus.frames import BadFrameError, CommandFrame, Frame, PositionFrame, StatusFrame
 from gateway.bus.health import FrameCounters
 from gateway.bus.protocol import AgentState
-from gateway.errors import FrameError
+from gateway.errors import ConfigError, FrameError
 from gateway.fdi.monitor import COMMAND, CycleReport, GatewayMonitor
 from gateway.fdi.telemetry import GatewayTelemetry, TimingSummary
 from gateway.sim.bus_faults import (
@@ -181,6 +181,14 @@ class GatewayNode:
         # foreign frames from any sender, the other gateways' frames), so it hears everything.
         self.frame_ids: frozenset[int] | None = None
         self._residual_capacity = codec.residual_capacity(self.agent)
+        lacking = sorted(set(monitor.members) - set(codec.status_slots(self.agent)))
+        if lacking:
+            raise ConfigError(
+                f"{codec.path}: GW_Status_{self.agent}: expected a State_A slot for every agent"
+                f" gateway {self.agent} monitors {sorted(monitor.members)}, got none for"
+                f" {lacking} (a bus definition made for another topology?"
+                " hil-fdi dbc makes one for this system)"
+            )
         self.telemetry = GatewayTelemetry.for_monitor(monitor)
         self.timing_period = timing_period
         self._last_report: CycleReport | None = None
@@ -282,8 +290,8 @@ class GatewayNode:
         return out
 
     def _test_failed_slots(self, report: CycleReport) -> int:
-        """The report's per-cycle failures (bit per member) as the status frame's slots (bit
-        ``j - 1`` for agent ``j``)."""
+        """The report's per-cycle failures (bit per member) as bits per agent (bit ``j - 1``
+        for agent ``j``), as :meth:`FrameCodec.encode_status` takes them."""
         bits = report.test_failed
         if not bits:
             return 0

@@ -201,12 +201,16 @@ def build_and_run(
 
 
 def status_marks(observer: StatusObserver, agent_id: int) -> list[tuple[int, list[int]]]:
-    """(cycle, states of slots 1..6) of every status frame of gateway ``agent_id``, in order.
+    """(cycle, states of agents 1..n) of every status frame of gateway ``agent_id``, in order.
 
-    Status frames carry the wrapping cycle counter; they arrive in order, so each is unwrapped
-    next to the one before it (the first is taken as it is).
+    ``n`` is the highest agent id of the codec; an agent without a slot in the frame (one the
+    gateway does not monitor) is ``NOT_MONITORED``. Status frames carry the wrapping cycle
+    counter; they arrive in order, so each is unwrapped next to the one before it (the first
+    is taken as it is).
     """
     marks: list[tuple[int, list[int]]] = []
+    agents = range(1, max(observer.codec.agents) + 1)
+    absent = AgentState.NOT_MONITORED
     cycle_counter = observer.codec.counters.cycle
     last: int | None = None
     for _, frame in observer.frames:
@@ -214,16 +218,17 @@ def status_marks(observer: StatusObserver, agent_id: int) -> list[tuple[int, lis
             continue
         cycle = cycle_counter.unwrap(frame.cycle, last)
         last = cycle
-        marks.append((cycle, [int(frame.states[q]) for q in range(1, 7)]))
+        marks.append((cycle, [int(frame.states.get(q, absent)) for q in agents]))
     return marks
 
 
 def status_history(observer: StatusObserver, agent_id: int, cycles: int) -> NDArray[np.int64]:
-    """Per cycle, the states gateway ``agent_id`` last reported for agents 1..6 (-1: none yet).
+    """Per cycle, the states gateway ``agent_id`` last reported for agents 1..n (-1: none yet;
+    column ``j - 1`` is agent ``j``).
 
     Between frames the last reported states hold (see :func:`status_marks`).
     """
-    history = np.full((cycles, 6), -1, dtype=np.int64)
+    history = np.full((cycles, max(observer.codec.agents)), -1, dtype=np.int64)
     marks = status_marks(observer, agent_id)
     for (start, states), nxt in zip(marks, [*marks[1:], (cycles, [])], strict=True):
         history[start : min(nxt[0], cycles)] = states

@@ -81,9 +81,9 @@ LAYOUT: dict[str, tuple[int, str, int, dict[str, tuple[int, int, bool]]]] = {
             {
                 **COUNTERS,
                 "Cycle": (12, 12, False),
-                **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in range(1, 7)},
-                "FaultMask": (42, 6, False),
-                "TestFailed": (48, 6, False),
+                **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in AGENTS},
+                "FaultMask": (33, 3, False),
+                "TestFailed": (36, 3, False),
             },
         )
         for q in AGENTS
@@ -109,10 +109,10 @@ LAYOUT: dict[str, tuple[int, str, int, dict[str, tuple[int, int, bool]]]] = {
         {
             **COUNTERS,
             "Cycle": (12, 12, False),
-            **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in range(1, 7)},
-            "FaultMask": (42, 6, False),
-            "Disagreeing": (48, 6, False),
-            "Silent": (54, 6, False),
+            **{f"State_A{s}": (24 + 3 * (s - 1), 3, False) for s in AGENTS},
+            "FaultMask": (33, 3, False),
+            "Disagreeing": (36, 3, False),
+            "Silent": (39, 3, False),
         },
     ),
 }
@@ -216,7 +216,7 @@ def test_dbc_scaling_ranges_and_value_tables(db: cantools.database.can.Database)
             1: "DEGRADED",
             2: "FAILED",
         }
-        for s in range(1, 7):
+        for s in AGENTS:
             state = db.get_message_by_name(f"GW_Status_{q}").get_signal_by_name(f"State_A{s}")
             assert {int(k): str(v) for k, v in (state.choices or {}).items()} == {
                 0: "OK",
@@ -350,12 +350,7 @@ def test_status_round_trip(codec: FrameCodec, db: cantools.database.can.Database
                 agent=q,
                 cycle=4095,
                 alive=15,
-                states={
-                    **states,
-                    4: AgentState.NOT_MONITORED,
-                    5: AgentState.NOT_MONITORED,
-                    6: AgentState.NOT_MONITORED,
-                },
+                states=states,
                 fault_mask=expected_mask,
             )
             decoded = reference(db, 0x120 + q, encoded.message.data)
@@ -377,7 +372,7 @@ def test_consensus_round_trip(codec: FrameCodec, db: cantools.database.can.Datab
         assert frame == ConsensusFrame(
             cycle=4095,
             alive=15,
-            states={**states, **dict.fromkeys((4, 5, 6), AgentState.NOT_MONITORED)},
+            states=states,
             fault_mask=expected_mask,
             disagreeing=0b010,
             silent=0b101,
@@ -389,7 +384,7 @@ def test_consensus_round_trip(codec: FrameCodec, db: cantools.database.can.Datab
             0b101,
         )
         assert [decoded[f"State_A{s}"] for s in (1, 2, 3)] == list(values)
-    with pytest.raises(BadFrameError, match=r"Silent: expected gateways 1..6, got \[7\]"):
+    with pytest.raises(BadFrameError, match=r"Silent: expected gateways 1..3, got \[7\]"):
         codec.encode_consensus(0, 0, {}, silent=(7,))
     with pytest.raises(BadFrameError, match="expected agent slots"):
         codec.encode_consensus(0, 0, {9: AgentState.OK})
@@ -587,9 +582,6 @@ def test_out_of_range_raw_values_are_range_errors(codec: FrameCodec) -> None:
                 "State_A1": 5,
                 "State_A2": 7,
                 "State_A3": 7,
-                "State_A4": 7,
-                "State_A5": 7,
-                "State_A6": 7,
             },
             "State_A1",
         ),
@@ -599,12 +591,9 @@ def test_out_of_range_raw_values_are_range_errors(codec: FrameCodec) -> None:
                 **base,
                 "State_A1": 0,
                 "State_A2": 0,
-                "State_A3": 0,
-                "State_A4": 0,
-                "State_A5": 0,
-                "State_A6": 6,
+                "State_A3": 6,
             },
-            "State_A6",
+            "State_A3",
         ),
         ("GW_Residual_2", {"Cycle": 2, "R1": 0, "R2": 0, "R3": -(2**15)}, "R3"),
     ]
@@ -625,14 +614,11 @@ def test_fault_mask_contradicting_the_states_is_a_format_error(codec: FrameCodec
         "State_A1": 1,
         "State_A2": 0,
         "State_A3": 0,
-        "State_A4": 7,
-        "State_A5": 7,
-        "State_A6": 7,
     }
-    good = pack("GW_Status_2", {"Alive": 0, "Cycle": 0, **states, "FaultMask": 0b000001})
+    good = pack("GW_Status_2", {"Alive": 0, "Cycle": 0, **states, "FaultMask": 0b001})
     frame = codec.decode(message(0x122, good))
     assert isinstance(frame, StatusFrame) and frame.fault_mask == 1
-    for mask in (0b000000, 0b000011, 0b100001):
+    for mask in (0b000, 0b011, 0b101):
         data = pack("GW_Status_2", {"Alive": 0, "Cycle": 0, **states, "FaultMask": mask})
         expect_bad(codec, message(0x122, data), "format")
 
@@ -702,7 +688,7 @@ def test_missing_message_or_signal_is_a_config_error(tmp_path: Path) -> None:
     assert "ECU_Position_3" in str(info.value) and str(path) in str(info.value)
     FrameCodec(path, (1, 2))  # agents that do not need it still load
 
-    path = edited_dbc(tmp_path, r"^( SG_ )Position( : 32\|32@1- \(1E-011)", r"\1Pos\2")
+    path = edited_dbc(tmp_path, r"^( SG_ )Position( : 32\|32@1- \(1e-11)", r"\1Pos\2")
     with pytest.raises(ConfigError) as info:
         FrameCodec(path, AGENTS)
     assert "ECU_Position_2" in str(info.value) and "'Position'" in str(info.value)
@@ -717,7 +703,7 @@ def test_bad_dbc_files_are_config_errors(tmp_path: Path) -> None:
         FrameCodec(tmp_path / "absent.dbc")
     # Overlapping signals: only a strict load rejects them.
     path = edited_dbc(
-        tmp_path, r"^( SG_ Alive : )8(\|4@1\+ \(1,0\) \[0\|15\] \"\" ECU_1)", r"\g<1>4\2"
+        tmp_path, r"^( SG_ Alive : )8(\|4@1\+ \(1,0\) \[0\|15\] \"\"  ECU_1)", r"\g<1>4\2"
     )
     with pytest.raises(ConfigError, match="not a valid strict DBC"):
         FrameCodec(path)
@@ -829,10 +815,13 @@ def test_status_carries_the_per_cycle_decision_in_test_failed(
     codec: FrameCodec, db: cantools.database.can.Database
 ) -> None:
     states = {1: AgentState.FAULT, 2: AgentState.OK, 3: AgentState.FAULT}
-    for test_failed in (0, 0b001, 0b100, 0b111, 0b111111):
+    for test_failed in (0, 0b001, 0b100, 0b111):
         encoded = codec.encode_status(2, 7, 3, states, test_failed=test_failed)
         frame = codec.decode(encoded.message)
         assert isinstance(frame, StatusFrame)
         assert (frame.test_failed, frame.fault_mask) == (test_failed, 0b101)
         decoded = reference(db, 0x122, encoded.message.data)
         assert (decoded["TestFailed"], decoded["FaultMask"]) == (test_failed, 0b101)
+    # the frame has a slot per monitored agent, so a bit for any other agent is the sender's bug
+    with pytest.raises(BadFrameError, match=r"TestFailed: expected bits of the agents \[1, 2, 3\]"):
+        codec.encode_status(2, 7, 3, states, test_failed=0b1000)

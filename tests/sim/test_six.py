@@ -235,7 +235,7 @@ def test_hil_commands_refuse_six_agents_before_any_work(
     monkeypatch.chdir(tmp_path)
     assert main(["demo", "--config", str(SIX)]) == 2
     err = capsys.readouterr().err
-    assert "FCC_Command.'U4'" in err and "ECU_Position_6" in err and "GW_Residual_1.{R4" in err
+    assert "FCC_Command.'U4'" in err and "ECU_Position_6" in err and "GW_Residual_6" in err
     assert "offline commands (design, calibrate, simulate)" in err
     assert not (tmp_path / "artifacts").exists()
     with pytest.raises(ConfigError, match="ECU_Position_4, GW_Status_4"):
