@@ -57,6 +57,7 @@ import cantools
 from gateway.bus.e2e import data_id_register, e2e_crc_from
 from gateway.bus.frames import (
     DATA_LENGTH,
+    FD_LENGTHS,
     FRAME_KINDS,
     BadFrameError,
     CommandFrame,
@@ -68,10 +69,12 @@ from gateway.bus.frames import (
     ResidualFrame,
     StatusFrame,
 )
+from gateway.bus.load import FrameFormat
 from gateway.bus.protocol import AgentState, Counter, Counters, EcuStatus
 from gateway.errors import ConfigError
 
 DBC_NAME: Final = "hil_fdi.dbc"
+FD_BITRATE_ATTRIBUTE: Final = "BaudrateCANFD"  # the data-phase bit rate, as Vector's tools name it
 CONSENSUS: Final = "FDI_Consensus"  # the arbiter's frame (optional in a bus definition)
 
 _ECU_STATUS: Final = {s.value: s for s in EcuStatus}
@@ -112,6 +115,8 @@ class _Layout:
     crc_register: int | None  # CRC register after the Data ID; None: no CRC in this frame
     fields: tuple[_Field, ...]
     slots: tuple[int, ...]  # command agents, status slots or residual component numbers
+    length: int = DATA_LENGTH  # data bytes
+    fd: bool = False  # a CAN FD frame (sent with bit-rate switching)
 
 
 def default_dbc_path() -> Path:
@@ -209,6 +214,9 @@ class FrameCodec:
             raise ConfigError(f"{self.path}: expected a CAN database, got {type(db).__name__}")
         self._db = db
         self.baudrate: int | None = db.buses[0].baudrate if db.buses else None
+        data_rate = db.dbc.attributes.get(FD_BITRATE_ATTRIBUTE) if db.dbc is not None else None
+        self.data_bitrate: int | None = int(data_rate.value) if data_rate is not None else None
+        """The CAN FD data-phase bit rate the bus definition names (``BaudrateCANFD``)."""
         missing = _missing_for_agents(db, self.agents)
         if missing:
             raise ConfigError(
@@ -271,10 +279,17 @@ class FrameCodec:
         except KeyError:
             raise ConfigError(f"{self.path}: expected a message {name!r}, found none") from None
         where = f"{self.path}: {name}"
-        if message.length != DATA_LENGTH:
-            raise ConfigError(f"{where}: expected a length of 8 bytes, got {message.length}")
-        if message.is_extended_frame or message.is_fd:
-            raise ConfigError(f"{where}: expected a classic frame with an 11-bit id")
+        if message.is_extended_frame:
+            raise ConfigError(f"{where}: expected an 11-bit id, got a 29-bit one")
+        if message.is_fd and message.length not in FD_LENGTHS:
+            raise ConfigError(
+                f"{where}: expected a CAN FD length of {', '.join(map(str, FD_LENGTHS))} bytes,"
+                f" got {message.length}"
+            )
+        if not message.is_fd and message.length != DATA_LENGTH:
+            raise ConfigError(
+                f"{where}: expected a length of 8 bytes for a classic frame, got {message.length}"
+            )
         if message.is_multiplexed():
             raise ConfigError(f"{where}: expected a message without multiplexing")
         return message
@@ -367,13 +382,33 @@ class FrameCodec:
             )
         return field
 
+    @staticmethod
+    def _layout_of(
+        message: cantools.database.can.Message,
+        kind: FrameKind,
+        agent: int | None,
+        crc_register: int | None,
+        fields: tuple[_Field, ...],
+        slots: tuple[int, ...],
+    ) -> _Layout:
+        return _Layout(
+            message.name,
+            message.frame_id,
+            kind,
+            agent,
+            crc_register,
+            fields,
+            slots,
+            length=message.length,
+            fd=message.is_fd,
+        )
+
     def _compile_command(self) -> _Layout:
         message = self._message("FCC_Command")
         fields = [self._counter(message, "Alive"), self._counter(message, "Cycle")]
         fields += [self._field(message, f"U{q}") for q in self.agents]
-        return _Layout(
-            message.name,
-            message.frame_id,
+        return self._layout_of(
+            message,
             "command",
             None,
             self._crc_register(message),
@@ -389,9 +424,8 @@ class FrameCodec:
             self._counter(message, "Cycle"),
             self._field(message, "Position"),
         )
-        return _Layout(
-            message.name,
-            message.frame_id,
+        return self._layout_of(
+            message,
             "position",
             agent,
             self._crc_register(message),
@@ -405,9 +439,8 @@ class FrameCodec:
         fields = [self._counter(message, "Alive"), self._counter(message, "Cycle")]
         fields += [self._enum(message, f"State_A{q}", AgentState) for q in slots]
         fields += [self._slot_mask(message, name, slots) for name in ("FaultMask", "TestFailed")]
-        return _Layout(
-            message.name,
-            message.frame_id,
+        return self._layout_of(
+            message,
             "status",
             agent,
             self._crc_register(message),
@@ -423,9 +456,8 @@ class FrameCodec:
         fields += [
             self._slot_mask(message, name, slots) for name in ("FaultMask", "Disagreeing", "Silent")
         ]
-        return _Layout(
-            message.name,
-            message.frame_id,
+        return self._layout_of(
+            message,
             "consensus",
             None,
             self._crc_register(message),
@@ -443,9 +475,7 @@ class FrameCodec:
             )
         fields = [self._counter(message, "Cycle")]
         fields += [self._field(message, f"R{n}") for n in slots]
-        return _Layout(
-            message.name, message.frame_id, "residual", agent, None, tuple(fields), slots
-        )
+        return self._layout_of(message, "residual", agent, None, tuple(fields), slots)
 
     # --- lookups -----------------------------------------------------------------------
 
@@ -486,6 +516,10 @@ class FrameCodec:
     def name(self, frame_id: int) -> str:
         """DBC name of a frame this codec handles (``KeyError`` otherwise)."""
         return self._layouts[frame_id].name
+
+    def frame_formats(self) -> dict[int, FrameFormat]:
+        """Length and kind (classic or CAN FD) of every frame this codec handles, by id."""
+        return {fid: FrameFormat(lay.length, lay.fd) for fid, lay in self._layouts.items()}
 
     def cycle_times(self) -> dict[int, float]:
         """Cycle time of each frame of the loop and the gateways (``GenMsgCycleTime``), in
@@ -568,9 +602,10 @@ class FrameCodec:
         layout = self._edit_layout(frame_id)
         f = self._edit_field(layout, signal)
         raw = min(max(round((value - f.offset) / f.scale), f.raw_min), f.raw_max)
-        word = int.from_bytes(data.ljust(DATA_LENGTH, b"\0")[:DATA_LENGTH], "little")
+        length = layout.length
+        word = int.from_bytes(data.ljust(length, b"\0")[:length], "little")
         word = (word & ~(f.mask << f.start)) | ((raw & f.mask) << f.start)
-        out = bytearray(word.to_bytes(DATA_LENGTH, "little"))
+        out = bytearray(word.to_bytes(length, "little"))
         if layout.crc_register is not None:
             out[0] = e2e_crc_from(layout.crc_register, out)
         return bytes(out)
@@ -589,9 +624,18 @@ class FrameCodec:
         word = 0
         for field, raw in zip(layout.fields, raws, strict=True):
             word |= (raw & field.mask) << field.start
-        data = bytearray(word.to_bytes(DATA_LENGTH, "little"))
+        data = bytearray(word.to_bytes(layout.length, "little"))
         if layout.crc_register is not None:
             data[0] = e2e_crc_from(layout.crc_register, data)
+        if layout.fd:
+            return can.Message(
+                arbitration_id=layout.frame_id,
+                is_extended_id=False,
+                is_fd=True,
+                bitrate_switch=True,
+                dlc=layout.length,
+                data=data,
+            )
         return can.Message(
             arbitration_id=layout.frame_id, is_extended_id=False, dlc=DATA_LENGTH, data=data
         )
@@ -896,18 +940,26 @@ class FrameCodec:
         if entry is None:
             return None
         layout, build = entry
-        if msg.is_remote_frame or msg.is_fd:
-            seen = "a remote frame" if msg.is_remote_frame else "a CAN FD frame"
+        if msg.is_remote_frame or msg.is_fd != layout.fd:
+            expected = "a CAN FD data frame" if layout.fd else "a classic data frame"
+            seen = (
+                "a remote frame"
+                if msg.is_remote_frame
+                else "a CAN FD frame"
+                if msg.is_fd
+                else "a classic frame"
+            )
             raise BadFrameError(
-                "format", layout.name, layout.frame_id, f"expected a classic data frame, got {seen}"
+                "format", layout.name, layout.frame_id, f"expected {expected}, got {seen}"
             )
         data = msg.data
-        if msg.dlc != DATA_LENGTH or len(data) != DATA_LENGTH:
+        length = layout.length
+        if msg.dlc != length or len(data) != length:
             raise BadFrameError(
                 "length",
                 layout.name,
                 layout.frame_id,
-                f"expected DLC 8, got DLC {msg.dlc} with {len(data)} data bytes",
+                f"expected {length} data bytes, got DLC {msg.dlc} with {len(data)} data bytes",
             )
         if layout.crc_register is not None:
             crc = e2e_crc_from(layout.crc_register, data)

@@ -26,6 +26,9 @@ FRAME_KINDS: Final[tuple[FrameKind, ...]] = (
     "consensus",
 )
 DATA_LENGTH: Final = 8
+"""Data bytes of a classic CAN frame."""
+FD_LENGTHS: Final = (8, 12, 16, 20, 24, 32, 48, 64)
+"""The data lengths a CAN FD frame can have (DLC 8..15 from 8 bytes on)."""
 
 
 class BadFrameError(FrameError):

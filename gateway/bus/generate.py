@@ -44,6 +44,9 @@ from cantools.database.can.formats.dbc.dbc_attribute_definition import DbcAttrib
 from cantools.database.can.formats.dbc.dbc_specifics import DbcSpecifics
 from cantools.database.conversion import BaseConversion
 
+from gateway.bus.codec import CONSENSUS, FD_BITRATE_ATTRIBUTE
+from gateway.bus.frames import DATA_LENGTH, FD_LENGTHS
+from gateway.bus.load import FD_DATA_BITRATE
 from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError
 from gateway.model.system import SystemConfig
@@ -51,9 +54,7 @@ from gateway.model.system import SystemConfig
 DB_NAME: Final = "hil_fdi"
 VERSION: Final = "hil_fdi 2.0"
 BITRATE: Final = 1_000_000
-FD_DATA_BITRATE: Final = 5_000_000
-CLASSIC_LENGTH: Final = 8
-FD_LENGTHS: Final = (8, 12, 16, 20, 24, 32, 48, 64)
+CLASSIC_LENGTH: Final = DATA_LENGTH
 
 # Signal widths and scales of the layout (the codec reads them back from the DBC).
 HEADER_BITS: Final = 24  # CRC 8, Alive 4, Cycle 12
@@ -268,6 +269,11 @@ class _Builder:
         ]
         if self.layout.fd:
             defs.append(DbcAttributeDefinition("CANFD_BRS", "1", "BO_", "ENUM", choices=["0", "1"]))
+            defs.append(
+                DbcAttributeDefinition(
+                    FD_BITRATE_ATTRIBUTE, FD_DATA_BITRATE, None, "INT", 0, 16_000_000
+                )
+            )
         return OrderedDict((d.name, d) for d in defs)
 
     def _attribute(self, name: str, value: Any) -> DbcAttribute[Any]:
@@ -652,7 +658,7 @@ class _Builder:
         )
         return self._message(
             frame_id,
-            "FDI_Consensus",
+            CONSENSUS,
             signals,
             _ARB,
             comment,
@@ -721,6 +727,10 @@ class _Builder:
                 ("DBName", self._attribute("DBName", DB_NAME)),
             ]
         )
+        if fd:
+            attributes[FD_BITRATE_ATTRIBUTE] = self._attribute(
+                FD_BITRATE_ATTRIBUTE, self.layout.data_bitrate
+            )
         bus = Bus(
             DB_NAME,
             comment=comment,

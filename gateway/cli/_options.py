@@ -67,7 +67,14 @@ def planned_codec(args: argparse.Namespace, system: SystemConfig) -> tuple[Frame
     any node starts, a plan over ``--max-bus-load``, saying what would fit."""
     codec = hil_codec(system)
     bitrate = args.bitrate or CLASSIC_MAX_BITRATE
-    plan = plan_bus(codec.cycle_times(), codec.frame_id("command"), system.frame_period, bitrate)
+    plan = plan_bus(
+        codec.cycle_times(),
+        codec.frame_id("command"),
+        system.frame_period,
+        bitrate,
+        formats=codec.frame_formats(),
+        data_bitrate=codec.data_bitrate,
+    )
     refusal = plan.refusal(args.max_bus_load / 100)
     if refusal is not None:
         assumed = "" if args.bitrate else " (no --bitrate given: 1 Mbit/s assumed)"

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gateway.bus.codec import CONSENSUS
-from gateway.bus.generate import BITRATE, FD_DATA_BITRATE, BusLayout, generate_bus
-from gateway.bus.load import DEFAULT_MAX_LOAD, plan_bus
+from gateway.bus.generate import BITRATE, BusLayout, generate_bus
+from gateway.bus.load import DEFAULT_MAX_LOAD, FD_DATA_BITRATE, FrameFormat, plan_bus
 from gateway.cli._options import add_config_argument, int_in
 from gateway.cli._output import table
 from gateway.store.artifacts import output_file
@@ -76,16 +76,20 @@ def _do_dbc(args: argparse.Namespace) -> int:
     ]
     print(table(["frame", "id", "bytes", "sender", "signals", "cycle ms"], rows))
     notes = list(generated.notes)
-    if args.fd:
-        print("bus load: not computed for CAN FD layouts in this version")
-    else:
-        # the loop's frames, as the nodes' bus plan counts them (not the arbiter's)
-        loop = {m.frame_id: (m.cycle_time or 0) / 1000 for m in messages if m.name != CONSENSUS}
-        plan = plan_bus(loop, 0x100, system.frame_period, args.bitrate)
-        print(f"bus plan: {plan.describe()}")
-        refusal = plan.refusal(DEFAULT_MAX_LOAD)
-        if refusal is not None:
-            notes.append(f"{refusal}; the nodes refuse to start on it (--max-bus-load)")
+    # the loop's frames, as the nodes' bus plan counts them (not the arbiter's)
+    loop = [m for m in messages if m.name != CONSENSUS]
+    plan = plan_bus(
+        {m.frame_id: (m.cycle_time or 0) / 1000 for m in loop},
+        0x100,
+        system.frame_period,
+        args.bitrate,
+        formats={m.frame_id: FrameFormat(m.length, m.is_fd) for m in loop},
+        data_bitrate=args.data_bitrate if args.fd else None,
+    )
+    print(f"bus plan: {plan.describe()}")
+    refusal = plan.refusal(DEFAULT_MAX_LOAD)
+    if refusal is not None:
+        notes.append(f"{refusal}; the nodes refuse to start on it (--max-bus-load)")
     for note in notes:
         print(f"hil-fdi dbc: note: {note}", file=sys.stderr)
     print(f"wrote {out}")

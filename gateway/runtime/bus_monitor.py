@@ -18,7 +18,7 @@ import can
 
 from gateway.bus.codec import FrameCodec
 from gateway.bus.frames import BadFrameError, CommandFrame, PositionFrame, StatusFrame
-from gateway.bus.load import frame_bits
+from gateway.bus.load import bus_load
 from gateway.bus.protocol import AgentState
 from gateway.errors import FrameError
 
@@ -104,6 +104,13 @@ class BusMonitor:
         self.codec = codec
         self.period = period
         self.bitrate = bitrate
+        plan = bus_load(
+            {fid: 1 / t for fid, t in codec.cycle_times().items()},
+            bitrate,
+            formats=codec.frame_formats(),
+            data_bitrate=codec.data_bitrate,
+        )
+        self._frame_bits = (plan.bits_per_frame, plan.bits_per_frame_worst)
         self._sources: dict[int, tuple[str, _Count]] = {
             codec.frame_id("command"): ("SYNC", _Count())
         }
@@ -206,7 +213,8 @@ class BusMonitor:
             )
             for name, count in self._sources.values()
         ]
-        nominal, worst = frame_bits()
+        # the mean frame of the bus definition's plan (111 and 135 bits on classic CAN)
+        nominal, worst = self._frame_bits
         return MonitorSnapshot(
             now=now,
             sync_cycle=self._cycle,

@@ -565,7 +565,7 @@ def test_wrong_dlc_is_a_length_error(codec: FrameCodec) -> None:
         for length in range(8):
             msg = message(good.arbitration_id, bytes(good.data[:length]))
             error = expect_bad(codec, msg, "length")
-            assert f"expected DLC 8, got DLC {length}" in str(error), name
+            assert f"expected 8 data bytes, got DLC {length}" in str(error), name
 
 
 def test_out_of_range_raw_values_are_range_errors(codec: FrameCodec) -> None:
