@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 from gateway.bus.codec import FrameCodec
+from gateway.bus.generate import system_codec
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
 from gateway.fdi.sequential import CusumSettings
@@ -232,18 +233,19 @@ def ensure_thresholds(
 # --- the HIL rig -------------------------------------------------------------------------------
 
 
-def hil_codec(system: SystemConfig) -> FrameCodec:
-    """The frame codec of the system's agents; refuses, before any design work, a system
-    whose agents the bus definition does not carry (e.g. ``six.yaml`` with the 3-agent DBC).
-    """
+def hil_codec(system: SystemConfig, dbc: Path | None = None) -> FrameCodec:
+    """The frame codec of the system's agents: from ``dbc`` (``--dbc``), or from the bus
+    description generated from the system (:func:`gateway.bus.generate.system_codec`).
+    Refuses, before any design work, a ``dbc`` that does not carry the system's agents (e.g.
+    ``six.yaml`` with the paper's ``dbc/hil_fdi.dbc``)."""
     try:
-        return FrameCodec(agents=system.agent_ids)
+        return system_codec(system, dbc)
     except ConfigError as exc:
         raise ConfigError(
             f"the HIL rig needs a frame layout for each of the"
-            f" {len(system.agent_ids)} agents of this configuration: {exc}. The offline"
-            " commands (design, calibrate, simulate) do not use the bus and work for any"
-            " number of agents."
+            f" {len(system.agent_ids)} agents of this configuration: {exc}. Without --dbc the"
+            " rig uses the bus description made from the configuration (hil-fdi dbc writes"
+            " it)."
         ) from exc
 
 

@@ -194,18 +194,36 @@ class FrameCodec:
     ------
     ConfigError
         If the file cannot be loaded strictly, or a message or signal the agents need is
-        missing or not laid out as this codec requires (8-byte classic frame, 11-bit id, Intel
-        signals, CRC in byte 0, full-range counters, value tables matching
+        missing or not laid out as this codec requires (a classic 8-byte or CAN FD frame with
+        an 11-bit id, Intel signals, CRC in byte 0, full-range counters, value tables matching
         :class:`EcuStatus` and :class:`AgentState`). The message names the file.
+
+    ``text`` (with ``source``, the name its messages give it) is a DBC held in memory instead
+    of a file: the bus description :func:`gateway.bus.generate.system_codec` generates.
     """
 
-    def __init__(self, dbc_path: Path | str | None = None, agents: Sequence[int] = (1, 2, 3)):
-        self.path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
+    def __init__(
+        self,
+        dbc_path: Path | str | None = None,
+        agents: Sequence[int] = (1, 2, 3),
+        *,
+        text: str | None = None,
+        source: str = "the generated bus description",
+    ):
+        if text is not None and dbc_path is not None:
+            raise ConfigError(f"{dbc_path}: expected a DBC file or a DBC text, got both")
+        if text is not None:
+            self.path = Path(source)
+        else:
+            self.path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
         if not agents or len(set(agents)) != len(agents):
             raise ConfigError(f"{self.path}: expected distinct agent ids, got {list(agents)!r}")
         self.agents: tuple[int, ...] = tuple(agents)
         try:
-            db = cantools.database.load_file(str(self.path), database_format="dbc", strict=True)
+            if text is None:
+                db = cantools.database.load_file(str(self.path), database_format="dbc", strict=True)
+            else:
+                db = cantools.database.load_string(text, database_format="dbc", strict=True)
         except OSError as exc:
             raise ConfigError(f"{self.path}: cannot read ({exc.strerror})") from exc
         except Exception as exc:  # cantools raises several types for a bad file
@@ -516,6 +534,12 @@ class FrameCodec:
     def name(self, frame_id: int) -> str:
         """DBC name of a frame this codec handles (``KeyError`` otherwise)."""
         return self._layouts[frame_id].name
+
+    @property
+    def database(self) -> cantools.database.can.Database:
+        """The cantools database this codec was compiled from (for decoding with cantools
+        itself, as an independent check)."""
+        return self._db
 
     def frame_formats(self) -> dict[int, FrameFormat]:
         """Length and kind (classic or CAN FD) of every frame this codec handles, by id."""

@@ -36,6 +36,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from decimal import Decimal
 from fractions import Fraction
+from pathlib import Path
 from typing import Any, Final
 
 from cantools.database.can import Bus, Database, Message, Node, Signal
@@ -44,7 +45,7 @@ from cantools.database.can.formats.dbc.dbc_attribute_definition import DbcAttrib
 from cantools.database.can.formats.dbc.dbc_specifics import DbcSpecifics
 from cantools.database.conversion import BaseConversion
 
-from gateway.bus.codec import CONSENSUS, FD_BITRATE_ATTRIBUTE
+from gateway.bus.codec import CONSENSUS, FD_BITRATE_ATTRIBUTE, FrameCodec
 from gateway.bus.frames import DATA_LENGTH, FD_LENGTHS
 from gateway.bus.load import FD_DATA_BITRATE
 from gateway.bus.protocol import AgentState, EcuStatus
@@ -748,3 +749,67 @@ class _Builder:
             strict=True,
         )
         return db
+
+
+# --- the bus a system runs on ----------------------------------------------------------------
+
+_TEXTS: dict[tuple[object, ...], str] = {}  # generated DBC texts of this process, by system
+
+
+def system_layout(system: SystemConfig) -> BusLayout:
+    """The layout a system runs on when no bus description is given.
+
+    Classic CAN when every frame fits a classic frame and the commands fit the SYNC alone (the
+    paper's three agents); CAN FD otherwise (the runtime reads one command frame: see
+    ``docs/frames.md``).
+    """
+    classic = BusLayout()
+    if len(command_groups(tuple(sorted(system.agent_ids)), classic)) == 1:
+        try:
+            _Builder(system, classic).database()
+        except ConfigError:
+            pass
+        else:
+            return classic
+    return BusLayout(fd=True)
+
+
+def system_dbc_text(system: SystemConfig) -> str:
+    """:func:`dbc_text` of the system in :func:`system_layout`, generated once per process."""
+    layout = system_layout(system)
+    key = (
+        system.model_hash,
+        tuple((q, system.models[q].name) for q in sorted(system.agent_ids)),
+        layout,
+    )
+    text = _TEXTS.get(key)
+    if text is None:
+        text = _TEXTS[key] = dbc_text(system, layout)
+    return text
+
+
+def system_codec(system: SystemConfig, dbc: Path | str | None = None) -> FrameCodec:
+    """The codec of the system's agents.
+
+    Parameters
+    ----------
+    system
+        The system configuration.
+    dbc
+        A bus description to use (``--dbc``); ``None``: the one generated from ``system``
+        (:func:`system_dbc_text`; for the paper preset it is ``dbc/hil_fdi.dbc``).
+
+    Raises
+    ------
+    ConfigError
+        If ``dbc`` does not carry the system's agents (the full list of what is missing).
+    """
+    if dbc is not None:
+        return FrameCodec(dbc, system.agent_ids)
+    layout = system_layout(system)
+    kind = "CAN FD" if layout.fd else "classic CAN"
+    return FrameCodec(
+        text=system_dbc_text(system),
+        agents=system.agent_ids,
+        source=f"the bus description of the configuration ({kind}; hil-fdi dbc writes it)",
+    )

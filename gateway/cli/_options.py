@@ -44,6 +44,17 @@ def add_config_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_dbc_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--dbc",
+        type=Path,
+        default=None,
+        help="the bus description (DBC) to run on (default: the one made from --config, as"
+        " hil-fdi dbc writes it: dbc/hil_fdi.dbc for the paper preset, CAN FD for systems"
+        " whose commands do not fit one classic frame)",
+    )
+
+
 def add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("CAN bus (python-can; omitted: its config file / CAN_* variables)")
     g.add_argument("--interface", default=None, help="python-can interface, e.g. socketcan, pcan")
@@ -65,7 +76,7 @@ def add_bus_plan_argument(p: argparse.ArgumentParser) -> None:
 def planned_codec(args: argparse.Namespace, system: SystemConfig) -> tuple[FrameCodec, BusPlan]:
     """The rig's codec (:func:`hil_codec`) and its bus plan at ``--bitrate``; refuses, before
     any node starts, a plan over ``--max-bus-load``, saying what would fit."""
-    codec = hil_codec(system)
+    codec = hil_codec(system, args.dbc)
     bitrate = args.bitrate or CLASSIC_MAX_BITRATE
     plan = plan_bus(
         codec.cycle_times(),
@@ -85,6 +96,7 @@ def planned_codec(args: argparse.Namespace, system: SystemConfig) -> tuple[Frame
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
     """The options of a simulated node (fcc, ecu): configuration, bus, its plan, scenario."""
     add_config_argument(p)
+    add_dbc_argument(p)
     add_bus_arguments(p)
     add_bus_plan_argument(p)
     p.add_argument(
@@ -113,7 +125,9 @@ def add_log_arguments(p: argparse.ArgumentParser, default: str | None = None) ->
     )
 
 
-def open_bus(args: argparse.Namespace) -> can.BusABC:
+def open_bus(args: argparse.Namespace, codec: FrameCodec) -> can.BusABC:
+    """The bus of ``--interface/--channel/--bitrate``, opened for CAN FD when the codec's bus
+    description has FD frames (with its data-phase bit rate when a bit rate is given)."""
     kwargs: dict[str, Any] = {}
     if args.interface:
         kwargs["interface"] = args.interface
@@ -121,6 +135,10 @@ def open_bus(args: argparse.Namespace) -> can.BusABC:
         kwargs["channel"] = args.channel
     if args.bitrate:
         kwargs["bitrate"] = args.bitrate
+    if any(form.fd for form in codec.frame_formats().values()):
+        kwargs["fd"] = True
+        if args.bitrate and codec.data_bitrate:
+            kwargs["data_bitrate"] = codec.data_bitrate
     try:
         bus = can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, NotImplementedError) as exc:
@@ -193,11 +211,14 @@ def receive_buffer(bus: can.BusABC) -> str:
     return f"kernel receive buffer {size / 2**20:.1f} MiB (~{size // QUEUED_FRAME_BYTES:,} frames)"
 
 
-def open_log_and_bus(args: argparse.Namespace) -> tuple[BusLogWriter | None, can.BusABC]:
-    """The node's ``--log`` (if any) and its bus; the log is closed again if the bus fails."""
+def open_log_and_bus(
+    args: argparse.Namespace, codec: FrameCodec
+) -> tuple[BusLogWriter | None, can.BusABC]:
+    """The node's ``--log`` (if any) and its bus (:func:`open_bus`); the log is closed again
+    if the bus fails."""
     log = open_log(args.log, args.log_max_bytes)
     try:
-        return log, open_bus(args)
+        return log, open_bus(args, codec)
     except ConfigError:
         if log is not None:
             log.close()

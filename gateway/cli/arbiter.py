@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from gateway.cli._options import (
     add_bus_arguments,
     add_config_argument,
+    add_dbc_argument,
     add_idle_timeout_argument,
     add_log_arguments,
     close_log,
@@ -28,7 +29,7 @@ if TYPE_CHECKING:
 
 def _do_arbiter(args: argparse.Namespace) -> int:
     system = load_system(args.config)
-    codec = hil_codec(system)
+    codec = hil_codec(system, args.dbc)
     monitored = {i: system.topology.monitored(i) for i in system.agent_ids}
     config = ConsensusConfig(quorum=args.quorum, silence_cycles=args.silence_cycles)
     node = ArbiterNode(codec, Consensus.of_topology(monitored, codec.counters.cycle, config))
@@ -37,7 +38,7 @@ def _do_arbiter(args: argparse.Namespace) -> int:
         for j, k in node.consensus.quorum.items()
     )
     print(f"arbiter: quorum {quorum}; silent after {args.silence_cycles} cycles", file=sys.stderr)
-    log, bus = open_log_and_bus(args)
+    log, bus = open_log_and_bus(args, codec)
     with contextlib.ExitStack() as closing:
         closing.callback(close_log, log, "arbiter")
         closing.callback(bus.shutdown)
@@ -65,6 +66,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         " for --silence-cycles (Silent). It acts on nothing else.",
     )
     add_config_argument(p)
+    add_dbc_argument(p)
     add_bus_arguments(p)
     add_log_arguments(p)
     p.add_argument(

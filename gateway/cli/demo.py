@@ -18,14 +18,15 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gateway.bus.codec import FrameCodec
 from gateway.bus.embedded import INTERFACE as EMBEDDED_INTERFACE
+from gateway.bus.generate import system_dbc_text
 from gateway.bus.load import BusPlan
 from gateway.cli._options import (
     add_bus_arguments,
     add_bus_plan_argument,
     add_config_argument,
     add_connect_argument,
+    add_dbc_argument,
     add_log_arguments,
     int_in,
     number_in,
@@ -66,6 +67,7 @@ from gateway.workflows import (
     DEMO_SCENARIO,
     ensure_design,
     ensure_thresholds,
+    hil_codec,
     hil_scenario,
 )
 
@@ -214,6 +216,9 @@ def _print_summary(
     if log is not None:
         files = " ".join(str(f) for f in log.files)
         print(f"bus log: {log.frames} frames in {files}\nreplay it: hil-fdi replay {log.path}")
+        dbc = out_dir / "bus.dbc"
+        if dbc.is_file():
+            print(f"decode it: python -m cantools decode {dbc} < {log.path}")
     if timing is not None:
         print(f"\n{timing}")
     print(verdict)
@@ -251,6 +256,8 @@ def _do_demo(args: argparse.Namespace) -> int:
     REPORTER.note(f"decision: {thresholds.decision()}")
     out_dir = args.out_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-demo")
     output_dir(out_dir, "output directory (--out-dir)")
+    if args.dbc is None:  # what the nodes run on, beside the log it decodes
+        (out_dir / "bus.dbc").write_bytes(system_dbc_text(system).encode("utf-8"))
     recording_id = f"hil-fdi-{uuid.uuid4()}"
     from gateway.store.recording import record_scenario  # noqa: PLC0415 (rerun: slow import)
 
@@ -305,7 +312,7 @@ def _run_demo(
             progress = ProgressLine(
                 f"demo on the embedded zero-copy bus ({scenario.duration:g} s{note})"
             )
-            codec = FrameCodec(agents=system.agent_ids)
+            codec = hil_codec(system, args.dbc)
             watcher = TimingWatcher(codec, system.frame_period)
             events = VerdictEvents(codec, system.frame_period)
             run = build_and_run(
@@ -313,6 +320,7 @@ def _run_demo(
                 designs,
                 thresholds,
                 scenario,
+                codec=codec,
                 record_dir=out_dir,
                 recording_id=recording_id,
                 connect=args.connect,
@@ -409,6 +417,7 @@ def _demo_processes(
         ("--channel", args.channel),
         ("--bitrate", str(args.bitrate) if args.bitrate else None),
         ("--max-bus-load", f"{args.max_bus_load:g}"),
+        ("--dbc", str(args.dbc) if args.dbc else None),
     ):
         if value:
             bus_args += [flag, value]
@@ -425,11 +434,11 @@ def _demo_processes(
         log = (logs / f"{name}.log").open("wb")
         procs.append(subprocess.Popen([*exe, *argv], stdout=log, stderr=subprocess.STDOUT))
 
-    codec = FrameCodec(agents=system.agent_ids)
+    codec = hil_codec(system, args.dbc)
     observer = StatusObserver(codec)
     watcher = TimingWatcher(codec, system.frame_period)
     events = VerdictEvents(codec, system.frame_period)
-    bus = open_bus(args)
+    bus = open_bus(args, codec)
     try:
         for group in _processes(system.agent_ids, args.group_gateways):
             agents = [str(i) for i in group]
@@ -570,6 +579,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         " time: the loop stays as fast as the CPU allows).",
     )
     add_config_argument(p)
+    add_dbc_argument(p)
     add_bus_arguments(p)
     add_bus_plan_argument(p)
     add_connect_argument(p)

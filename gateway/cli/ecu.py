@@ -53,7 +53,7 @@ def _do_ecu(args: argparse.Namespace) -> int:
     ]
     node = EcuGroup(ecus) if len(ecus) > 1 else ecus[0]
     name = "ecu " + " ".join(str(a) for a in agents)
-    log, bus = open_log_and_bus(args)
+    log, bus = open_log_and_bus(args, codec)
     try:
         serve(name, bus, node, args, system.frame_period, log)
     finally:

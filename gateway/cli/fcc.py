@@ -41,7 +41,7 @@ def _do_fcc(args: argparse.Namespace) -> int:
     note_bus_faults_not_applied("fcc", scenario, args.scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     cycles = args.cycles or signals.cycles
-    log, bus = open_log_and_bus(args)
+    log, bus = open_log_and_bus(args, codec)
     progress = ProgressLine("fcc")
     schedule = FccSchedule()
     try:

@@ -19,6 +19,7 @@ from gateway.cli._options import (
     add_bus_plan_argument,
     add_config_argument,
     add_connect_argument,
+    add_dbc_argument,
     add_idle_timeout_argument,
     add_log_arguments,
     add_monitor_arguments,
@@ -86,7 +87,7 @@ def _do_gateway(args: argparse.Namespace) -> int:
     nodes = _make_gateways(args, system, codec)
     node = GatewayGroup(nodes) if len(nodes) > 1 else nodes[0]
     try:
-        log, bus = open_log_and_bus(args)
+        log, bus = open_log_and_bus(args, codec)
     except ConfigError:
         node.close()
         raise
@@ -145,6 +146,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         " GW_Status_N (every 10 ms and on change) and GW_Residual_N.",
     )
     add_config_argument(p)
+    add_dbc_argument(p)
     add_bus_arguments(p)
     add_bus_plan_argument(p)
     add_log_arguments(p)

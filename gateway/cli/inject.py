@@ -16,7 +16,12 @@ from typing import TYPE_CHECKING
 
 import can
 
-from gateway.cli._options import add_bus_arguments, add_config_argument, open_bus
+from gateway.cli._options import (
+    add_bus_arguments,
+    add_config_argument,
+    add_dbc_argument,
+    open_bus,
+)
 from gateway.cli._output import bus_fault_table
 from gateway.errors import ConfigError
 from gateway.runtime.inject import InjectRouter
@@ -89,12 +94,12 @@ def _do_inject(args: argparse.Namespace) -> int:
         args.usage_error("--both-ways: expected --to-interface/--to-channel, got one bus")
     routed = target_args is not None
     rules = _rules(args)
-    codec = hil_codec(load_system(args.config))
+    codec = hil_codec(load_system(args.config), args.dbc)
     injector: FaultInjector[can.Message] = FaultInjector(rules, editor=codec, removes=routed)
-    source = open_bus(args)
+    source = open_bus(args, codec)
     target = None
     try:
-        target = None if target_args is None else open_bus(target_args)
+        target = None if target_args is None else open_bus(target_args, codec)
         router = InjectRouter(
             source, target, injector, codec.frame_id("command"), back=args.both_ways
         )
@@ -138,6 +143,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_config_argument(p)
+    add_dbc_argument(p)
     add_bus_arguments(p)
     g = p.add_argument_group("the bus it forwards to (omitted: one bus, frames only added)")
     g.add_argument(

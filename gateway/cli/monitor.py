@@ -27,6 +27,7 @@ from gateway.bus.protocol import AgentState
 from gateway.cli._options import (
     add_bus_arguments,
     add_config_argument,
+    add_dbc_argument,
     int_in,
     number_in,
     open_bus,
@@ -116,7 +117,7 @@ def _frames(
                 pacer.wait(float(msg.timestamp))
             yield msg
         return
-    bus = open_bus(args)
+    bus = open_bus(args, codec)
     try:
         while not stop.is_set():
             yield bus.recv(timeout=0.05)
@@ -154,7 +155,7 @@ def follow(
 
 def _do_monitor(args: argparse.Namespace) -> int:
     system = load_system(args.config)
-    codec = hil_codec(system)
+    codec = hil_codec(system, args.dbc)
     bitrate = args.bitrate or 1_000_000
     monitor = BusMonitor(codec, system.frame_period, bitrate)
     console = Console(file=sys.stdout, width=args.width) if args.width else Console()
@@ -195,6 +196,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         " --every seconds and at the end.",
     )
     add_config_argument(p)
+    add_dbc_argument(p)
     add_bus_arguments(p)
     p.add_argument(
         "--log-file",

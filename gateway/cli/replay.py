@@ -11,6 +11,7 @@ from gateway.cli._options import (
     add_bus_arguments,
     add_config_argument,
     add_connect_argument,
+    add_dbc_argument,
     add_monitor_arguments,
     monitor_config,
     open_bus,
@@ -32,13 +33,13 @@ if TYPE_CHECKING:
 
 def _do_replay(args: argparse.Namespace) -> int:
     system = load_system(args.config)
-    codec = hil_codec(system)
+    codec = hil_codec(system, args.dbc)
     source: Path = args.log_file
     audit = audit_for(source, codec.frame_ids)
     scenario = None if args.scenario is None else load_scenario(args.scenario)
     frames = require_frames(read_log(source, audit), audit)
     if args.to_bus:
-        bus = open_bus(args)
+        bus = open_bus(args, codec)
         started = time.perf_counter()
         try:
             with Shutdown() as stop:
@@ -177,6 +178,7 @@ def add_subparser(subparsers: Subparsers) -> None:
         " timestamps that go backwards or repeat are counted and reported.",
     )
     add_config_argument(p)
+    add_dbc_argument(p)
     add_bus_arguments(p)
     p.add_argument("log_file", type=Path, metavar="LOG", help="the recorded bus log")
     p.add_argument(

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import can
 
-from gateway.bus.codec import FrameCodec
+from gateway.bus.generate import system_codec
 from gateway.fdi.thresholds import Thresholds
 from gateway.logs.replay import replay
 from gateway.model.system import SystemConfig
@@ -65,7 +65,7 @@ def rig_cost(
     """Time ``hil-fdi demo``'s embedded run of ``scenario`` (every node, recordings to files)
     and ``hil-fdi replay`` of its bus log (three gateways recording)."""
 
-    codec = FrameCodec(agents=system.agent_ids)
+    codec = system_codec(system)
     demo, again = [], []
     log: list[can.Message] = []
     cycles = 0

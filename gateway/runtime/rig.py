@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from gateway.bus.codec import FrameCodec
 from gateway.bus.embedded import INTERFACE as EMBEDDED_INTERFACE
+from gateway.bus.generate import system_codec
 from gateway.bus.protocol import AgentState
 from gateway.fdi.monitor import GatewayMonitor, MonitorConfig
 from gateway.fdi.thresholds import Thresholds
@@ -144,7 +145,7 @@ def build_and_run(
     scenario's ``bus_faults`` act on the bus's frames, and what each did is in
     :attr:`HilRun.bus_faults` (see :func:`gateway.runtime.node.run_embedded`).
     """
-    codec = codec or FrameCodec(agents=system.agent_ids)
+    codec = codec or system_codec(system)
     signals = scenario_signals(system, scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     ecus = {

@@ -27,7 +27,8 @@ from typing import Any, Protocol
 import can
 import cantools
 
-from gateway.bus.codec import FrameCodec, default_dbc_path
+from gateway.bus.codec import FrameCodec
+from gateway.bus.generate import system_codec
 from gateway.bus.protocol import AgentState
 from gateway.fdi.thresholds import Thresholds
 from gateway.model.system import SystemConfig
@@ -173,7 +174,7 @@ def build_rig(
     :class:`GatewayGroup` (each frame decoded once for all of them, the frames sent the same,
     byte for byte: ``tests/runtime/test_gateway_group.py``), about twice as fast; else each
     node on its own, decoding every frame itself."""
-    codec = codec or FrameCodec(agents=system.agent_ids)
+    codec = codec or system_codec(system)
     signals = scenario_signals(system, scenario)
     fcc = FccNode(codec, system.agent_ids, signals.u[:, 0, :])
     ecus = {
@@ -200,10 +201,7 @@ class FaultCounter:
     codec the gateways encode with), and counts the FAULT verdicts in them."""
 
     def __init__(self, codec: FrameCodec) -> None:
-        db = cantools.database.load_file(
-            str(default_dbc_path()), database_format="dbc", strict=True
-        )
-        assert isinstance(db, cantools.database.can.Database)
+        db = codec.database
         self._messages: dict[int, tuple[int, cantools.database.can.Message, list[Any]]] = {}
         for j in codec.agents:
             message = db.get_message_by_frame_id(codec.frame_id("status", j))
@@ -302,7 +300,7 @@ def _block(
 ) -> SoakBlock:
     """Block ``index`` of a soak: a fresh rig playing ``scenario`` fault-free for ``cycles``
     with ``seed``; ``on_cycles(n)`` after each ``chunk`` of cycles run (and the rest)."""
-    codec = FrameCodec(agents=system.agent_ids)
+    codec = system_codec(system)
     counter = FaultCounter(codec)
     run = build_rig(
         system,

@@ -9,13 +9,10 @@ are in the README.
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from gateway.bus.codec import FrameCodec
-from gateway.cli import main
 from gateway.errors import ConfigError
 from gateway.fdi.decision import Persistence
 from gateway.fdi.thresholds import Thresholds
@@ -224,19 +221,3 @@ def test_no_false_alarm_on_fresh_fault_free_seeds(
     result = _run(six, six_designs, scenario, list(range(5000, 5005)))
     rows = evaluate(result, six_thresholds)
     assert sum(r.false_alarms for r in rows) == 0
-
-
-# --- the HIL layer is 3-agent -------------------------------------------------------------------
-
-
-def test_hil_commands_refuse_six_agents_before_any_work(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.chdir(tmp_path)
-    assert main(["demo", "--config", str(SIX)]) == 2
-    err = capsys.readouterr().err
-    assert "FCC_Command.'U4'" in err and "ECU_Position_6" in err and "GW_Residual_6" in err
-    assert "offline commands (design, calibrate, simulate)" in err
-    assert not (tmp_path / "artifacts").exists()
-    with pytest.raises(ConfigError, match="ECU_Position_4, GW_Status_4"):
-        FrameCodec(agents=(1, 2, 3, 4, 5, 6))
