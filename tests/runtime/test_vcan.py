@@ -28,12 +28,13 @@ import pytest
 from gateway.bus.codec import default_dbc_path
 from gateway.cli import main
 from gateway.runtime.node import WatchdogTiming
-from gateway.store.config import preset_path
+from gateway.store.config import load_system, preset_path
 
 pytestmark = pytest.mark.vcan
 
 CHANNEL = "vcan0"
 CONFIG = preset_path("paper_vm.yaml")
+SIX = preset_path("six_vm.yaml")  # the six-actuator system at the same rate, over CAN FD
 PERIOD = 0.08
 # 1.28 s. Measured in the VM from candump's log (SYNC k to ECU_Position k): 11 ms median, 30 ms
 # p99, 208 ms worst with the host otherwise idle; up to 1.17 s with the host's two cores busy
@@ -87,26 +88,28 @@ def vcan() -> str:
     return CHANNEL
 
 
-@pytest.fixture(scope="module")
-def artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """Design and thresholds for the VM configuration (12.5 Hz).
+def vm_artifacts(
+    tmp_path_factory: pytest.TempPathFactory, config: Path, prefix: str
+) -> tuple[Path, Path]:
+    """Design and thresholds for a VM configuration (12.5 Hz).
 
     ``scripts/vcan-tests`` makes them on the host before it boots the VM
-    (``HIL_FDI_VCAN_ARTIFACTS``):
-    the VM would take minutes for the same numbers. Otherwise they are made here.
+    (``HIL_FDI_VCAN_ARTIFACTS``, files ``<prefix>design.json`` and
+    ``<prefix>thresholds.json``): the VM would take minutes for the same numbers. Otherwise
+    they are made here.
     """
     given = os.environ.get("HIL_FDI_VCAN_ARTIFACTS")
     if given:
-        return Path(given) / "design.json", Path(given) / "thresholds.json"
+        return Path(given) / f"{prefix}design.json", Path(given) / f"{prefix}thresholds.json"
     out = tmp_path_factory.mktemp("artifacts")
     design, thresholds = out / "design.json", out / "thresholds.json"
-    assert main(["design", "--config", str(CONFIG), "--out", str(design)]) == 0
+    assert main(["design", "--config", str(config), "--out", str(design)]) == 0
     assert (
         main(
             [
                 "calibrate",
                 "--config",
-                str(CONFIG),
+                str(config),
                 "--design",
                 str(design),
                 "--runs",
@@ -122,11 +125,29 @@ def artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return design, thresholds
 
 
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return vm_artifacts(tmp_path_factory, CONFIG, "")
+
+
+@pytest.fixture(scope="module")
+def six_artifacts(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return vm_artifacts(tmp_path_factory, SIX, "six-")
+
+
 class Rig:
     """The node processes of one run, started as a user would start them."""
 
-    def __init__(self, workdir: Path, scenario: Path, design: Path, thresholds: Path) -> None:
+    def __init__(
+        self,
+        workdir: Path,
+        scenario: Path,
+        design: Path,
+        thresholds: Path,
+        config: Path = CONFIG,
+    ) -> None:
         self.workdir = workdir
+        self.config = config
         self.scenario = scenario
         self.design = design
         self.thresholds = thresholds
@@ -183,7 +204,7 @@ class Rig:
                 "--agent",
                 str(agent),
                 "--config",
-                str(CONFIG),
+                str(self.config),
                 *self._bus(),
                 "--design",
                 str(self.design),
@@ -212,7 +233,7 @@ class Rig:
                 "--agent",
                 str(agent),
                 "--config",
-                str(CONFIG),
+                str(self.config),
                 *self._bus(),
                 "--scenario",
                 str(self.scenario),
@@ -271,7 +292,7 @@ class Rig:
                 "gateway",
                 "fcc",
                 "--config",
-                str(CONFIG),
+                str(self.config),
                 *self._bus(),
                 "--scenario",
                 str(self.scenario),
@@ -319,11 +340,14 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
 
 
 def parse_candump(text: str) -> list[tuple[float, int, bytes]]:
-    """``(timestamp, id, data)`` from ``candump -L`` lines: ``(t) vcan0 123#0011...``."""
+    """``(timestamp, id, data)`` from ``candump -L`` lines: ``(t) vcan0 123#0011...``, and
+    ``123##<flags><data>`` for a CAN FD frame."""
     frames = []
     for line in text.splitlines():
         stamp, _, frame = line.split()[:3]  # python-can adds " R"/" T"
         can_id, _, data = frame.partition("#")
+        if data.startswith("#"):  # CAN FD: '#', one hex digit of flags, the data
+            data = data[2:]
         frames.append((float(stamp.strip("()")), int(can_id, 16), bytes.fromhex(data)))
     return frames
 
@@ -334,10 +358,14 @@ def dbc() -> cantools.database.can.Database:
 
 
 def status_history(
-    frames: list[tuple[float, int, bytes]], gateway: int, agent: int
+    frames: list[tuple[float, int, bytes]],
+    gateway: int,
+    agent: int,
+    db: cantools.database.can.Database | None = None,
 ) -> list[tuple[int, float, str]]:
-    """(cycle, time, state) of gateway's verdicts about agent, decoded with cantools."""
-    message = dbc().get_message_by_name(f"GW_Status_{gateway}")
+    """(cycle, time, state) of gateway's verdicts about agent, decoded with cantools (from
+    ``db``, default the paper's ``dbc/hil_fdi.dbc``)."""
+    message = (db or dbc()).get_message_by_name(f"GW_Status_{gateway}")
     return [
         (int(sig["Cycle"]), t, STATE[int(sig[f"State_A{agent}"])])
         for t, fid, data in frames
@@ -359,21 +387,25 @@ def end_of_loop(frames: list[tuple[float, int, bytes]]) -> float:
     return last_sync + WatchdogTiming.for_period(PERIOD).sync_timeout - PERIOD
 
 
-def assert_replay_gives_the_live_verdicts(rig: Rig) -> None:
+def assert_replay_gives_the_live_verdicts(
+    rig: Rig,
+    db: cantools.database.can.Database | None = None,
+    gateways: tuple[int, ...] = (1, 2, 3),
+) -> None:
     """``hil-fdi replay`` of candump's log (can-utils' own file, of separate processes on a real
     SocketCAN bus) sends the same GW_Status frames, byte for byte and in order, as the live
     gateways did, up to the last SYNC and the statuses that answer it.
 
     The window is :func:`end_of_loop`'s."""
     out = rig.workdir / "candump.replay.log"
-    argv = ["replay", str(rig.log), "--config", str(CONFIG), "--design", str(rig.design)]
+    argv = ["replay", str(rig.log), "--config", str(rig.config), "--design", str(rig.design)]
     argv += ["--thresholds", str(rig.thresholds), "--out", str(out)]
     argv += ["--deadline-cycles", str(DEADLINE_CYCLES), "--warmup-cycles", str(WARMUP_CYCLES)]
     assert main(argv) == 0
     live, replayed = read_candump(rig.log), read_candump(out)
     end = end_of_loop(live)
-    for gateway in (1, 2, 3):
-        fid = dbc().get_message_by_name(f"GW_Status_{gateway}").frame_id
+    for gateway in gateways:
+        fid = (db or dbc()).get_message_by_name(f"GW_Status_{gateway}").frame_id
         a = [data for t, f, data in live if f == fid and t <= end]
         b = [data for t, f, data in replayed if f == fid and t <= end]
         print(f"replay of candump's log: GW_Status_{gateway} {len(b)} frames, live {len(a)}")
@@ -540,3 +572,78 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
             final = [s for _, t, s in others if t <= end][-1]
             assert final == "OK", f"gateway {gateway}, agent {other} ends {final}"
     assert_replay_gives_the_live_verdicts(rig)
+
+
+@pytest.fixture
+def six_rig(vcan: str, six_artifacts: tuple[Path, Path], tmp_path: Path) -> Iterator[Rig]:
+    design, thresholds = six_artifacts
+    r = Rig(tmp_path, tmp_path / "scenario.yaml", design, thresholds, config=SIX)
+    yield r
+    for proc in r.procs.values():  # a failed test must not leave processes behind
+        proc.kill()
+        proc.wait()
+    if r.candump is not None and r.candump.poll() is None:
+        r.candump.kill()
+        r.candump.wait()
+
+
+def test_six_actuators_as_processes_over_can_fd_on_vcan0(six_rig: Rig) -> None:
+    """The six-actuator ring (``six_vm.yaml``) on vcan0 with an MTU of 72: its bus description,
+    generated from the configuration, is CAN FD (six commands in one 16-byte SYNC). Three
+    processes, as a rig with few cores would group them: the six gateways, the six ECUs, the
+    FCC. One fault per agent; each is detected and isolated by the three gateways that monitor
+    it, and the replay of candump's log gives every gateway's status frames again."""
+    rig = six_rig
+    db_path = rig.workdir / "six.dbc"
+    assert main(["dbc", "--config", str(SIX), "--fd", "--out", str(db_path)]) == 0
+    db = cantools.database.load_file(str(db_path), strict=True)
+    assert isinstance(db, cantools.database.can.Database)
+    onsets = {1: 40, 2: 60, 3: 80, 4: 100, 5: 120, 6: 140}  # cycles: 3.2 s, 4.8 s, ...
+    rig.scenario.write_text(
+        "name: vcan-six\nduration: 16.0\nseed: 23\nfaults:\n"
+        + "".join(
+            f"  - {{agent: {j}, kind: step, onset: {c * PERIOD:.1f}, size: {0.3 * (-1) ** j}}}\n"
+            for j, c in onsets.items()
+        )
+    )
+    agents = [str(j) for j in onsets]
+    bus = ["--config", str(SIX), *rig._bus()]
+    rig.start_candump()
+    gateways = ["gateway", "--agent", *agents, *bus, "--design", str(rig.design)]
+    gateways += ["--thresholds", str(rig.thresholds), "--deadline-cycles", str(DEADLINE_CYCLES)]
+    gateways += ["--warmup-cycles", str(WARMUP_CYCLES), "--record", str(rig.workdir)]
+    gateways += ["--recording-id", "vcan-six", "--idle-timeout", "5"]
+    rig.start("gateways", [*gateways, "--rt-priority", str(GATEWAY_PRIORITY)])
+    ecus = ["ecu", "--agent", *agents, *bus, "--scenario", str(rig.scenario)]
+    rig.start("ecus", [*ecus, "--idle-timeout", "5", "--rt-priority", str(ECU_PRIORITY)])
+    rig.wait_listening()
+    fcc = rig.fcc()
+    assert fcc.wait(timeout=300) == 0
+    codes = rig.close()
+    assert all(code == 0 for code in codes.values()), codes
+    text = rig.log.read_text()
+    frames = parse_candump(text)
+    print(f"candump -L {CHANNEL}: {len(frames)} frames logged")
+    sync_lines = [line for line in text.splitlines() if " 100#" in line]
+    assert len(sync_lines) == 200 and all(" 100##" in line for line in sync_lines)  # CAN FD
+    assert {len(data) for _, fid, data in frames if fid == 0x100} == {16}
+    end = end_of_loop(frames)
+    for gateway in onsets:
+        for agent in load_system(SIX).topology.monitored(gateway):
+            h = status_history(frames, gateway, agent, db)
+            first = next((c for c, _, s in h if s == "FAULT"), None)
+            print(
+                f"GW_Status_{gateway}: agent {agent} fault at cycle {onsets[agent]},"
+                f" FAULT reported at cycle {first}"
+            )
+            assert first is not None, f"gateway {gateway} never reported agent {agent}"
+            assert onsets[agent] <= first <= onsets[agent] + 5
+            assert all(s != "FAULT" for c, _, s in h if c < onsets[agent])
+            bad = [
+                (c, s)
+                for c, t, s in h
+                if 30 < c and t <= end and s in ("COMM_LOST", "DATA_INVALID")
+            ]
+            assert not bad, f"gateway {gateway} lost agent {agent} frames: {bad[:5]}"
+    assert_replay_gives_the_live_verdicts(rig, db, tuple(onsets))
+    assert len(list(rig.workdir.glob("gateway_*.rrd"))) == 6

@@ -1,10 +1,12 @@
-"""The six-actuator system on the bus, end to end (issue 13): ``hil-fdi demo --config six.yaml``
-on the embedded bus with the CAN FD layout generated from the configuration, every fault
-detected and isolated by every gateway that monitors it, the bus log decoded by cantools with
-the bus description the demo wrote, and the log replayed to the same status frames.
+"""Six and twelve actuators on the bus, end to end: ``hil-fdi demo --config six.yaml`` and
+``twelve.yaml`` on the embedded bus with the CAN FD layout generated from the configuration,
+every fault detected and isolated by every gateway that monitors it, the bus log decoded by
+cantools with the bus description the demo wrote, and the log replayed to the same status
+frames.
 
-The scenario is ``scenario_six.yaml`` compressed for the test: one fault per agent, 1 s apart
-from 2 s on, 9 s in all.
+The six-actuator scenario is ``scenario_six.yaml`` compressed for the test (one fault per agent,
+1 s apart from 2 s on, 9 s in all); the twelve-actuator one is ``scenario_twelve.yaml`` as
+shipped (17 s at 2 ms).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from gateway.logs.buslog import audit_for, read_log
 from gateway.store.config import load_system, preset_path, read_yaml
 
 SIX = preset_path("six.yaml")
+TWELVE = preset_path("twelve.yaml")
 
 
 def compressed_scenario(path: Path) -> Path:
@@ -97,3 +100,28 @@ def test_a_bus_description_without_the_six_agents_is_refused_before_any_work(
     assert "FCC_Command.'U4'" in err and "ECU_Position_6" in err and "GW_Residual_6" in err
     assert "Without --dbc the rig uses the bus description made from the configuration" in err
     assert not (tmp_path / "artifacts").exists()
+
+
+@pytest.mark.slow
+def test_twelve_actuators_in_a_ring_are_designed_calibrated_and_run_on_the_embedded_bus(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    argv = ["demo", "--config", str(TWELVE), "--scenario", str(preset_path("scenario_twelve.yaml"))]
+    argv += ["--design", str(tmp_path / "design.json")]
+    argv += ["--thresholds", str(tmp_path / "thresholds.json"), "--out-dir", str(run)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "7,700 frames/s at a frame period of 2 ms" in out and "44.6% worst case" in out
+    assert "every fault detected and isolated by every gateway that monitors it" in out
+    assert "no false alarm" in out
+    twelve = load_system(TWELVE)
+    db = cantools.database.load_file(str(run / "bus.dbc"), strict=True)
+    assert isinstance(db, cantools.database.can.Database)
+    assert db.get_message_by_name("FCC_Command").length == 24  # 12 x 13 bits after 24
+    slots = {
+        g: [s.name for s in db.get_message_by_name(f"GW_Status_{g}").signals if "State" in s.name]
+        for g in twelve.agent_ids
+    }
+    assert slots[1] == ["State_A1", "State_A2", "State_A12"]  # its own and its two neighbours
+    assert slots[12] == ["State_A1", "State_A11", "State_A12"]
