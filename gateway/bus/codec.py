@@ -163,7 +163,18 @@ def _missing_for_agents(db: cantools.database.can.Database, agents: Sequence[int
 
     missing = []
     command = signals("FCC_Command")
-    missing += [f"FCC_Command.'U{q}'" for q in agents if f"U{q}" not in command]
+    absent = [q for q in agents if f"U{q}" not in command]
+    later = sorted(
+        name
+        for name in names
+        if name.startswith("FCC_Command_") and any(f"U{q}" in signals(name) for q in absent)
+    )
+    missing += [f"FCC_Command.'U{q}'" for q in absent]
+    if later:  # a classic layout with more command frames: the runtime reads the SYNC's only
+        missing[-1] += (
+            f" (in {', '.join(later)}: this version reads the commands of the SYNC frame"
+            " only; a CAN FD layout, hil-fdi dbc --fd, holds them in it)"
+        )
     for q in agents:
         missing += [
             f"{kind}_{q}"

@@ -187,3 +187,16 @@ def test_hil_fdi_dbc_writes_the_file_and_refuses_what_does_not_fit(
     printed = capsys.readouterr()
     assert "124.2% worst case" in printed.out  # 9,200 frames/s x 135 bits
     assert "over the limit of 80%" in printed.err and "frame period of at least" in printed.err
+
+
+def test_the_codec_says_why_it_cannot_run_a_classic_layout_with_two_command_frames(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "six.dbc"
+    path.write_text(dbc_text(load_system("gateway/presets/six.yaml")), encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        FrameCodec(path, (1, 2, 3, 4, 5, 6))
+    text = str(info.value)
+    assert "FCC_Command.'U4', FCC_Command.'U5', FCC_Command.'U6' (in FCC_Command_2" in text
+    assert "hil-fdi dbc --fd" in text
+    FrameCodec(path, (1, 2, 3))  # the agents whose commands the SYNC carries still load
