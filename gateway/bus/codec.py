@@ -1,4 +1,4 @@
-"""Codec of the HIL bus (``dbc/hil_fdi.dbc``): the DBC compiled once, frames encoded and decoded.
+"""The HIL bus codec: its DBC (``dbc/hil_fdi.dbc`` or made by ``hil-fdi dbc``) compiled once.
 
 The DBC is loaded once with ``strict=True``; every message and signal a node needs is resolved
 at construction and compiled into a bit layout (start bit, width, sign, scale, raw range).
@@ -24,9 +24,10 @@ Encoding (the sender):
 Decoding (the receiver) returns ``None`` for traffic this codec does not handle and raises
 :class:`BadFrameError` (a :class:`gateway.errors.FrameError`) with ``kind``:
 
-- ``"format"``: an error frame, a remote or CAN FD frame on one of our ids, or a status frame
-  whose ``FaultMask`` contradicts its states;
-- ``"length"``: a DLC other than 8;
+- ``"format"``: an error frame, a remote frame on one of our ids, a CAN FD frame on a classic
+  id or a classic frame on an FD id, or a status frame whose ``FaultMask`` contradicts its
+  states;
+- ``"length"``: a data length other than the frame's (8 for a classic frame);
 - ``"crc"``: the E2E CRC does not match;
 - ``"range"``: a raw value outside the signal's [min, max] or not in its value table (the most
   negative raw value of every signed signal is outside its range and so marks invalid data).

@@ -13,11 +13,12 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from reference import crc8_bitwise
 
 from gateway.bus.codec import FrameCodec
 from gateway.bus.frames import BadFrameError, CommandFrame, ConsensusFrame, StatusFrame
 from gateway.bus.generate import BusLayout, dbc_text
-from gateway.bus.load import FdFrameBits, fd_frame_bits, plan_bus
+from gateway.bus.load import BusPlan, FdFrameBits, fd_frame_bits, plan_bus
 from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError
 from gateway.logs.buslog import BusLogWriter, audit_for, read_log
@@ -25,16 +26,6 @@ from gateway.store.config import load_system
 
 SIX = Path("gateway/presets/six.yaml")
 AGENTS = (1, 2, 3, 4, 5, 6)
-
-
-def crc8_bitwise(data: bytes) -> int:
-    """CRC-8 SAE J1850 one bit at a time: poly 0x1D, init 0xFF, xorout 0xFF."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 @pytest.fixture(scope="module")
@@ -153,16 +144,21 @@ def test_fd_frame_bits_by_hand() -> None:
         fd_frame_bits(10)
 
 
-def test_the_six_actuator_system_fits_can_fd_at_1_ms(fd_dbc: Path, codec: FrameCodec) -> None:
-    assert codec.data_bitrate == 5_000_000 and codec.baudrate == 1_000_000
-    plan = plan_bus(
+def fd_plan(codec: FrameCodec, frame_period: float) -> BusPlan:
+    """The bus plan of the codec's frames at ``frame_period`` on CAN FD at 1/5 Mbit/s."""
+    return plan_bus(
         codec.cycle_times(),
         codec.frame_id("command"),
-        0.001,
+        frame_period,
         1_000_000,
         formats=codec.frame_formats(),
         data_bitrate=5_000_000,
     )
+
+
+def test_the_six_actuator_system_fits_can_fd_at_1_ms(fd_dbc: Path, codec: FrameCodec) -> None:
+    assert codec.data_bitrate == 5_000_000 and codec.baudrate == 1_000_000
+    plan = fd_plan(codec, 0.001)
     # one 16-byte command and six 8-byte positions at 1 kHz, 12 gateway frames at 100 Hz
     command = 29e-6 + 161 / 5e6
     frame = 29e-6 + 97 / 5e6
@@ -175,14 +171,7 @@ def test_the_six_actuator_system_fits_can_fd_at_1_ms(fd_dbc: Path, codec: FrameC
         plan.describe()
     )
     # Four times the frames (a 0.25 ms period) is refused with what would fit.
-    tight = plan_bus(
-        codec.cycle_times(),
-        codec.frame_id("command"),
-        0.00025,
-        1_000_000,
-        formats=codec.frame_formats(),
-        data_bitrate=5_000_000,
-    ).refusal(0.80)
+    tight = fd_plan(codec, 0.00025).refusal(0.80)
     assert (
         tight is not None and f"frame period of at least {0.25 * 4 * worst / 0.8:.3g} ms" in tight
     )

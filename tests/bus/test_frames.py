@@ -11,8 +11,6 @@ from __future__ import annotations
 import math
 import random
 import re
-import subprocess
-import sys
 from collections.abc import Callable
 from itertools import product
 from pathlib import Path
@@ -20,6 +18,7 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from reference import cantools_dump, crc8_bitwise
 
 from gateway.bus.codec import FrameCodec, default_dbc_path
 from gateway.bus.e2e import crc8_j1850, e2e_crc
@@ -117,16 +116,6 @@ LAYOUT: dict[str, tuple[int, str, int, dict[str, tuple[int, int, bool]]]] = {
     ),
 }
 CRC_FRAMES = [name for name in LAYOUT if not name.startswith("GW_Residual")]
-
-
-def crc8_bitwise(data: bytes) -> int:
-    """CRC-8 SAE J1850 one bit at a time (no table): poly 0x1D, init 0xFF, xorout 0xFF."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def pack(name: str, raws: dict[str, int]) -> bytes:
@@ -229,17 +218,9 @@ def test_dbc_scaling_ranges_and_value_tables(db: cantools.database.can.Database)
 
 
 def test_cantools_dump_prints_the_dbc() -> None:
-    result = subprocess.run(
-        [sys.executable, "-m", "cantools", "dump", str(DBC)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert result.returncode == 0, result.stderr
-    assert result.stderr == ""
+    output = cantools_dump(DBC)
     for name in LAYOUT:
-        assert re.search(rf"Name:\s+{name}\n", result.stdout), name
+        assert re.search(rf"Name:\s+{name}\n", output), name
 
 
 def test_position_factors_are_the_configured_resolutions(

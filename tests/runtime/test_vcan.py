@@ -312,6 +312,15 @@ class Rig:
         dead.rename(dead.with_suffix(f".{proc.pid}.err"))  # a restarted node gets a fresh one
         return code
 
+    def kill(self) -> None:
+        """Whatever still runs (a failed test must not leave processes behind)."""
+        for proc in self.procs.values():
+            proc.kill()
+            proc.wait()
+        if self.candump is not None and self.candump.poll() is None:
+            self.candump.kill()
+            self.candump.wait()
+
     def close(self) -> dict[str, int]:
         codes = self.wait_exit()
         if self.candump is not None:
@@ -326,12 +335,7 @@ def rig(vcan: str, artifacts: tuple[Path, Path], tmp_path: Path) -> Iterator[Rig
     scenario = tmp_path / "scenario.yaml"
     r = Rig(tmp_path, scenario, design, thresholds)
     yield r
-    for proc in r.procs.values():  # a failed test must not leave processes behind
-        proc.kill()
-        proc.wait()
-    if r.candump is not None and r.candump.poll() is None:
-        r.candump.kill()
-        r.candump.wait()
+    r.kill()
 
 
 def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
@@ -579,12 +583,7 @@ def six_rig(vcan: str, six_artifacts: tuple[Path, Path], tmp_path: Path) -> Iter
     design, thresholds = six_artifacts
     r = Rig(tmp_path, tmp_path / "scenario.yaml", design, thresholds, config=SIX)
     yield r
-    for proc in r.procs.values():  # a failed test must not leave processes behind
-        proc.kill()
-        proc.wait()
-    if r.candump is not None and r.candump.poll() is None:
-        r.candump.kill()
-        r.candump.wait()
+    r.kill()
 
 
 def test_six_actuators_as_processes_over_can_fd_on_vcan0(six_rig: Rig) -> None:
