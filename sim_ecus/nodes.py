@@ -156,7 +156,11 @@ class EcuNode:
             msg.data[0] ^= 0x5A
         elif kind == "length":
             msg = can.Message(
-                arbitration_id=msg.arbitration_id, data=msg.data[:6], is_extended_id=False
+                arbitration_id=msg.arbitration_id,
+                data=msg.data[:6],
+                is_extended_id=False,
+                is_fd=msg.is_fd,
+                bitrate_switch=msg.bitrate_switch,
             )
         return [msg]
 

@@ -425,12 +425,16 @@ class EmbeddedRun:
 
 def message_of(frame: RawFrame, like: can.Message | None = None) -> can.Message:
     """A frame the injector returned, as a message to send: ``like`` itself when the frame
-    is unchanged (same id and data), else a new classic data frame."""
+    is unchanged (same id and data), else a new data frame of ``like``'s kind (classic or CAN
+    FD; classic without ``like``)."""
     if like is not None and frame.frame_id == like.arbitration_id and frame.data == like.data:
         return like
+    fd = like is not None and like.is_fd
     return can.Message(
         arbitration_id=frame.frame_id,
         is_extended_id=False if like is None else like.is_extended_id,
+        is_fd=fd,
+        bitrate_switch=fd and like is not None and like.bitrate_switch,
         dlc=len(frame.data),
         data=frame.data,
     )

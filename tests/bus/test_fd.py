@@ -22,6 +22,8 @@ from gateway.bus.load import BusPlan, FdFrameBits, fd_frame_bits, plan_bus
 from gateway.bus.protocol import AgentState, EcuStatus
 from gateway.errors import ConfigError
 from gateway.logs.buslog import BusLogWriter, audit_for, read_log
+from gateway.runtime.node import message_of
+from gateway.sim.bus_faults import RawFrame
 from gateway.store.config import load_system
 
 SIX = Path("gateway/presets/six.yaml")
@@ -186,3 +188,14 @@ def test_a_classic_plan_over_the_limit_says_what_can_fd_would_load() -> None:
     # the same 4,600 frames/s x 2 as FD frames of 8 bytes: (29 + 4 + (97 + 17) / 5) us each
     as_fd = 9200 * (33e-6 + 114 / 5e6)
     assert f"would load {as_fd:.1%} worst case" in refusal and "hil-fdi dbc --fd" in refusal
+
+
+def test_an_edited_fd_frame_is_sent_as_a_can_fd_frame(codec: FrameCodec) -> None:
+    # the fault injector hands back a frame with new data: it must stay on the FD bus as FD
+    command = every_frame(codec)[0]
+    data = codec.with_signal(0x100, bytes(command.data), "U6", 0.5)
+    sent = message_of(RawFrame(0x100, data), like=command)
+    assert sent.is_fd and sent.bitrate_switch and bytes(sent.data) == data
+    frame = codec.decode(sent)
+    assert isinstance(frame, CommandFrame) and frame.commands[6] == pytest.approx(0.5, abs=2e-4)
+    assert not message_of(RawFrame(0x7F0, b"\x00"), like=None).is_fd  # foreign: classic
