@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gateway.bus.codec import CONSENSUS
-from gateway.bus.generate import BITRATE, BusLayout, generate_bus
+from gateway.bus.generate import BITRATE, BusLayout, generate_bus, system_layout
 from gateway.bus.load import DEFAULT_MAX_LOAD, FD_DATA_BITRATE, FrameFormat, plan_bus
 from gateway.cli._options import add_config_argument, int_in
 from gateway.cli._output import table
@@ -32,13 +32,23 @@ def add_subparser(subparsers: Subparsers) -> None:
         " the agents' commands need), a position frame per ECU, a status and a residual frame"
         " per gateway sized to the agents it monitors, FDI_Consensus when it fits one frame;"
         " node names, value tables, cycle times (GenMsgCycleTime) and the E2E layout. Made"
-        " with cantools' database model and writer; prints the frames and the bus load.",
+        " with cantools' database model and writer; prints the frames and the bus plan. Without"
+        " --fd or --classic it is the description the rig's nodes make from the same --config"
+        " when they are given no --dbc: classic CAN where every frame fits and the commands fit"
+        " the SYNC, CAN FD otherwise.",
     )
     add_config_argument(p)
-    p.add_argument(
+    kind = p.add_mutually_exclusive_group()
+    kind.add_argument(
         "--fd",
         action="store_true",
         help="CAN FD frames (8 to 64 bytes, bit-rate switching) instead of classic 8-byte ones",
+    )
+    kind.add_argument(
+        "--classic",
+        action="store_true",
+        help="classic 8-byte frames, also where the commands need more than one frame (this"
+        " version's nodes read the commands of the SYNC only and refuse such a layout)",
     )
     p.add_argument(
         "--bitrate",
@@ -58,7 +68,13 @@ def add_subparser(subparsers: Subparsers) -> None:
 
 def _do_dbc(args: argparse.Namespace) -> int:
     system = load_system(args.config)
-    layout = BusLayout(fd=args.fd, bitrate=args.bitrate, data_bitrate=args.data_bitrate)
+    fd = args.fd or (not args.classic and system_layout(system).fd)
+    layout = BusLayout(fd=fd, bitrate=args.bitrate, data_bitrate=args.data_bitrate)
+    if not (args.fd or args.classic):
+        print(
+            f"layout: {'CAN FD' if fd else 'classic CAN'}, the one the rig's nodes use for this"
+            " configuration (--fd or --classic for the other)"
+        )
     generated = generate_bus(system, layout)
     out = output_file(args.out, "bus description")
     out.write_bytes(generated.text.encode("utf-8"))
@@ -84,7 +100,7 @@ def _do_dbc(args: argparse.Namespace) -> int:
         system.frame_period,
         args.bitrate,
         formats={m.frame_id: FrameFormat(m.length, m.is_fd) for m in loop},
-        data_bitrate=args.data_bitrate if args.fd else None,
+        data_bitrate=args.data_bitrate if fd else None,
     )
     print(f"bus plan: {plan.describe()}")
     refusal = plan.refusal(DEFAULT_MAX_LOAD)

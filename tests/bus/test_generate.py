@@ -14,7 +14,7 @@ import pytest
 from reference import cantools_dump
 
 from gateway.bus.codec import FrameCodec, default_dbc_path
-from gateway.bus.generate import BusLayout, dbc_text, generate_bus
+from gateway.bus.generate import BusLayout, dbc_text, generate_bus, system_dbc_text
 from gateway.bus.protocol import AgentState
 from gateway.cli import main
 from gateway.errors import ConfigError
@@ -173,8 +173,15 @@ def test_hil_fdi_dbc_writes_the_file_and_refuses_what_does_not_fit(
     assert main(["dbc", "--config", "gateway/presets/six.yaml", "--fd", "--out", str(out)]) == 0
     assert "FCC_Command" in capsys.readouterr().out
     assert load(out.read_text(encoding="utf-8")).get_message_by_name("FCC_Command").length == 16
-    out = tmp_path / "six.dbc"
+    # by default the layout the nodes make from the configuration: CAN FD for six agents
+    out = tmp_path / "six_default.dbc"
     assert main(["dbc", "--config", "gateway/presets/six.yaml", "--out", str(out)]) == 0
+    assert "layout: CAN FD, the one the rig's nodes use" in capsys.readouterr().out
+    assert out.read_bytes() == system_dbc_text(load_system("gateway/presets/six.yaml")).encode()
+    out = tmp_path / "six.dbc"
+    assert (
+        main(["dbc", "--config", "gateway/presets/six.yaml", "--classic", "--out", str(out)]) == 0
+    )
     printed = capsys.readouterr()
     assert "124.2% worst case" in printed.out  # 9,200 frames/s x 135 bits
     assert "over the limit of 80%" in printed.err and "frame period of at least" in printed.err
