@@ -50,7 +50,7 @@ STATE = {0: "OK", 1: "FAULT", 2: "COMM_LOST", 3: "NOT_READY", 4: "DATA_INVALID",
 HOW = (
     "run the vcan tests with 'bash scripts/vcan-tests' (it uses a VM when the kernel has no"
     " SocketCAN), or create vcan0: 'sudo modprobe vcan && sudo ip link add dev vcan0 type vcan"
-    " && sudo ip link set up vcan0'"
+    " && sudo ip link set vcan0 mtu 72 && sudo ip link set up vcan0'"
 )
 
 
@@ -580,6 +580,12 @@ def test_killed_ecu_is_comm_lost_not_fault_and_recovers_when_restarted(rig: Rig)
 
 @pytest.fixture
 def six_rig(vcan: str, six_artifacts: tuple[Path, Path], tmp_path: Path) -> Iterator[Rig]:
+    mtu = Path(f"/sys/class/net/{vcan}/mtu").read_text().strip()
+    if mtu != "72":  # CAN FD frames need an FD-capable interface
+        message = f"{vcan} has MTU {mtu}, CAN FD needs 72: 'sudo ip link set {vcan} mtu 72'"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true: the vcan tests must run, but {message}")
+        pytest.skip(message)
     design, thresholds = six_artifacts
     r = Rig(tmp_path, tmp_path / "scenario.yaml", design, thresholds, config=SIX)
     yield r
