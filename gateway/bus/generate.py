@@ -7,11 +7,11 @@ cantools' own writer (``hil-fdi dbc`` writes it to a file). The shipped ``dbc/hi
 
 The layout (``docs/frames.md``, "How the bus is laid out"):
 
-- **Identifiers** in four blocks of ``B = 16 ceil((N + 1) / 16)`` ids from 0x100 (16 up to 15
-  agents): command frames at 0x100, 0x101, ...; ``ECU_Position_q`` at 0x100 + B + q;
-  ``GW_Status_q`` at 0x100 + 2B + q; ``FDI_Consensus`` at 0x100 + 3B and ``GW_Residual_q``
-  at 0x100 + 3B + q. Lower ids win arbitration: commands first, then positions, then the
-  gateways' frames.
+- **Identifiers** in four blocks of ``B = 16 ceil((n + 1) / 16)`` ids from 0x100, ``n`` the
+  highest agent id (16 up to agent 15): command frames at 0x100, 0x101, ...;
+  ``ECU_Position_q`` at 0x100 + B + q; ``GW_Status_q`` at 0x100 + 2B + q; ``FDI_Consensus``
+  at 0x100 + 3B and ``GW_Residual_q`` at 0x100 + 3B + q. Lower ids win arbitration: commands
+  first, then positions, then the gateways' frames.
 - **Commands**: ``FCC_Command`` is the SYNC and comes first; when the agents' commands do not
   fit one frame, ``FCC_Command_2``, ``FCC_Command_3``, ... follow, each with its own CRC, alive
   counter and the cycle counter. ``U<q>`` are laid out in agent order, 13 bits each.
@@ -140,9 +140,14 @@ class BusLayout:
         )
 
 
-def id_block(agents: int) -> int:
-    """Ids per block (command, position, status, residual) for ``agents`` agents."""
-    return 16 * math.ceil((agents + 1) / 16)
+def id_block(highest_agent: int) -> int:
+    """Ids per block (command, position, status, residual) for agent ids up to
+    ``highest_agent``."""
+    return 16 * math.ceil((highest_agent + 1) / 16)
+
+
+MAX_AGENT_ID: Final = (0x800 - 0x100) // 4 - 1
+"""The highest agent id the id plan fits in 11 bits (447: four blocks of 448 ids from 0x100)."""
 
 
 def commands_per_frame(layout: BusLayout) -> int:
@@ -230,7 +235,12 @@ class _Builder:
         self.system = system
         self.layout = layout
         self.agents = tuple(sorted(system.agent_ids))
-        self.block = id_block(len(self.agents))
+        if self.agents[-1] > MAX_AGENT_ID:
+            raise ConfigError(
+                f"agents: expected ids up to {MAX_AGENT_ID} (the 11-bit id plan of"
+                f" docs/frames.md), got {self.agents[-1]}"
+            )
+        self.block = id_block(self.agents[-1])
         period_ms = system.frame_period * 1000.0
         if abs(period_ms - round(period_ms)) > 1e-9 or round(period_ms) < 1:
             raise ConfigError(

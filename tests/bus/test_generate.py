@@ -198,3 +198,17 @@ def test_the_codec_says_why_it_cannot_run_a_classic_layout_with_two_command_fram
     assert "FCC_Command.'U4', FCC_Command.'U5', FCC_Command.'U6' (in FCC_Command_2" in text
     assert "hil-fdi dbc --fd" in text
     FrameCodec(path, (1, 2, 3))  # the agents whose commands the SYNC carries still load
+
+
+def test_the_id_plan_follows_the_highest_agent_id_not_the_count() -> None:
+    # Agents 1, 2 and 20: the blocks are 32 ids wide, so ECU_Position_20 does not land on a
+    # status frame's id.
+    data = dict(read_yaml(Path("gateway/presets/paper.yaml")))
+    data["agents"] = [dict(a) for a in data["agents"]]
+    data["agents"][2]["id"] = 20
+    data.pop("topology", None)
+    db = load(dbc_text(system_from_mapping(data)))
+    ids = {m.name: m.frame_id for m in db.messages}
+    assert len(set(ids.values())) == len(ids)
+    assert ids["ECU_Position_20"] == 0x100 + 32 + 20 and ids["GW_Status_1"] == 0x100 + 64 + 1
+    assert ids["GW_Residual_20"] == 0x100 + 96 + 20 <= 0x7FF
