@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import can
-import cantools
 import numpy as np
 
 from gateway.bus.codec import FrameCodec
@@ -476,15 +475,13 @@ def cycle_against_floor(
                 timed.on_message(msg)
             recorder.close(compact=False)  # the one-off rewrite is not a per-cycle cost
             seconds.append(time.process_time() - t0)
-    db = cantools.database.load_file(str(codec.path), database_format="dbc", strict=True)
-    assert isinstance(db, cantools.database.can.Database)  # the codec loaded it so already
     floor = reference_cycle(
-        db, codec, design, th, thresholds.persistence, frames, tap.residuals, repeats
+        codec.database, codec, design, th, thresholds.persistence, frames, tap.residuals, repeats
     )
     return CycleAgainstFloor(
         i,
         len(flat) / len(frames),
         Timing(len(frames), tuple(seconds)),
         floor,
-        decode_floor(db, codec, flat, repeats),
+        decode_floor(codec.database, codec, flat, repeats),
     )

@@ -10,6 +10,7 @@ import cantools
 import numpy as np
 import pytest
 
+from gateway.bus.codec import default_dbc_path
 from gateway.cli import main
 from gateway.fdi.thresholds import Thresholds
 from gateway.logs.cost import rig_cost, shortened
@@ -43,7 +44,7 @@ def test_the_residual_check_measures_the_difference(
     codec = hil_codec(system)
     _, signals = hil_scenario(system, None)
     frames = gateway_frames(system, codec, signals, 200)
-    db = cantools.database.load_file(str(codec.path), database_format="dbc", strict=True)
+    db = cantools.database.load_file(str(default_dbc_path()), database_format="dbc", strict=True)
     assert isinstance(db, cantools.database.can.Database)
     g = thresholds.gateways[1]
 
@@ -155,7 +156,7 @@ def test_the_cantools_floor_makes_the_codecs_frame_values(system: SystemConfig) 
 
     codec = hil_codec(system)
     _, signals = hil_scenario(system, None)
-    db = cantools.database.load_file(str(codec.path), database_format="dbc", strict=True)
+    db = cantools.database.load_file(str(default_dbc_path()), database_format="dbc", strict=True)
     assert isinstance(db, cantools.database.can.Database)
     frames = [m for batch in gateway_frames(system, codec, signals, 50) for m in batch]
     for msg in frames:
