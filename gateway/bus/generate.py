@@ -329,8 +329,14 @@ class _Builder:
         )
 
     def _header(
-        self, frame_id: int, receivers: Sequence[str], cycle_comment: str, alive_comment: str
+        self,
+        frame_id: int,
+        receivers: Sequence[str],
+        cycle_comment: str,
+        alive_comment: str,
+        cycle_start: int = 8 + ALIVE_BITS,
     ) -> list[Signal]:
+        """CRC, Alive and Cycle (``cycle_start``: a position frame has its Status first)."""
         return [
             self._signal(
                 "CRC",
@@ -341,7 +347,7 @@ class _Builder:
                 " data bytes 1..n-1.",
             ),
             self._signal("Alive", 8, ALIVE_BITS, receivers, alive_comment),
-            self._signal("Cycle", 8 + ALIVE_BITS, CYCLE_BITS, receivers, cycle_comment),
+            self._signal("Cycle", cycle_start, CYCLE_BITS, receivers, cycle_comment),
         ]
 
     def _message(
@@ -451,22 +457,14 @@ class _Builder:
         full_scale = (1 << (POSITION_BITS - 1)) - 1
         bound = _decimal_product(full_scale, lsb)
         receivers = [self._gw(g) for g in self.watchers[q]]
-        signals = [
-            self._signal(
-                "CRC",
-                0,
-                8,
-                receivers,
-                f"CRC-8 SAE J1850 over Data ID 0x{frame_id:03X} (2 bytes, little-endian) and"
-                " data bytes 1..n-1.",
-            ),
-            self._signal(
-                "Alive",
-                8,
-                ALIVE_BITS,
-                receivers,
-                "E2E alive counter, incremented by one per frame sent, wraps 15 -> 0.",
-            ),
+        signals = self._header(
+            frame_id,
+            receivers,
+            "Cycle of the FCC_Command this position answers.",
+            "E2E alive counter, incremented by one per frame sent, wraps 15 -> 0.",
+            cycle_start=16,
+        )
+        signals += [
             self._signal(
                 "Status",
                 12,
@@ -474,13 +472,6 @@ class _Builder:
                 receivers,
                 "Health of the ECU as it reports itself.",
                 choices={s.value: s.name for s in EcuStatus},
-            ),
-            self._signal(
-                "Cycle",
-                16,
-                CYCLE_BITS,
-                receivers,
-                "Cycle of the FCC_Command this position answers.",
             ),
             self._signal(
                 "Position",
@@ -763,7 +754,31 @@ class _Builder:
 
 # --- the bus a system runs on ----------------------------------------------------------------
 
-_TEXTS: dict[tuple[object, ...], str] = {}  # generated DBC texts of this process, by system
+_SYSTEM_BUSES: dict[tuple[object, ...], tuple[BusLayout, str]] = {}
+"""The layout and DBC text of each system this process has generated one for."""
+
+
+def _system_bus(system: SystemConfig) -> tuple[BusLayout, str]:
+    """:func:`system_layout` and its DBC text, each system's made once per process."""
+    key = (
+        system.model_hash,
+        tuple((q, system.models[q].name) for q in sorted(system.agent_ids)),
+    )
+    known = _SYSTEM_BUSES.get(key)
+    if known is not None:
+        return known
+    classic = BusLayout()
+    chosen: tuple[BusLayout, str] | None = None
+    if len(command_groups(tuple(sorted(system.agent_ids)), classic)) == 1:
+        try:
+            chosen = (classic, generate_bus(system, classic).text)
+        except ConfigError:  # a frame does not fit 8 bytes
+            chosen = None
+    if chosen is None:
+        fd = BusLayout(fd=True)
+        chosen = (fd, dbc_text(system, fd))
+    _SYSTEM_BUSES[key] = chosen
+    return chosen
 
 
 def system_layout(system: SystemConfig) -> BusLayout:
@@ -773,29 +788,12 @@ def system_layout(system: SystemConfig) -> BusLayout:
     paper's three agents); CAN FD otherwise (the runtime reads one command frame: see
     ``docs/frames.md``).
     """
-    classic = BusLayout()
-    if len(command_groups(tuple(sorted(system.agent_ids)), classic)) == 1:
-        try:
-            _Builder(system, classic).database()
-        except ConfigError:
-            pass
-        else:
-            return classic
-    return BusLayout(fd=True)
+    return _system_bus(system)[0]
 
 
 def system_dbc_text(system: SystemConfig) -> str:
     """:func:`dbc_text` of the system in :func:`system_layout`, generated once per process."""
-    layout = system_layout(system)
-    key = (
-        system.model_hash,
-        tuple((q, system.models[q].name) for q in sorted(system.agent_ids)),
-        layout,
-    )
-    text = _TEXTS.get(key)
-    if text is None:
-        text = _TEXTS[key] = dbc_text(system, layout)
-    return text
+    return _system_bus(system)[1]
 
 
 def system_codec(system: SystemConfig, dbc: Path | str | None = None) -> FrameCodec:
@@ -816,10 +814,10 @@ def system_codec(system: SystemConfig, dbc: Path | str | None = None) -> FrameCo
     """
     if dbc is not None:
         return FrameCodec(dbc, system.agent_ids)
-    layout = system_layout(system)
+    layout, text = _system_bus(system)
     kind = "CAN FD" if layout.fd else "classic CAN"
     return FrameCodec(
-        text=system_dbc_text(system),
+        text=text,
         agents=system.agent_ids,
         source=f"the bus description of the configuration ({kind}; hil-fdi dbc writes it)",
     )

@@ -18,6 +18,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from gateway.bus.codec import FrameCodec
 from gateway.bus.embedded import INTERFACE as EMBEDDED_INTERFACE
 from gateway.bus.generate import system_dbc_text
 from gateway.bus.load import BusPlan
@@ -67,7 +68,6 @@ from gateway.workflows import (
     DEMO_SCENARIO,
     ensure_design,
     ensure_thresholds,
-    hil_codec,
     hil_scenario,
 )
 
@@ -239,7 +239,7 @@ def _do_demo(args: argparse.Namespace) -> int:
             " the embedded bus runs every node in this process"
         )
     system = load_system(args.config)
-    _, plan = planned_codec(args, system)
+    codec, plan = planned_codec(args, system)
     print(f"bus plan: {plan.describe()}")
     scenario_path = args.scenario or preset_path(DEMO_SCENARIO)
     scenario = load_scenario(scenario_path)
@@ -286,6 +286,7 @@ def _do_demo(args: argparse.Namespace) -> int:
             log,
             jitter,
             started,
+            codec,
             plan,
             stop,
         )
@@ -303,6 +304,7 @@ def _run_demo(
     log: BusLogWriter | None,
     jitter: BusJitter | None,
     started: float,
+    codec: FrameCodec,
     plan: BusPlan,
     stop: threading.Event,
 ) -> int:
@@ -312,7 +314,6 @@ def _run_demo(
             progress = ProgressLine(
                 f"demo on the embedded zero-copy bus ({scenario.duration:g} s{note})"
             )
-            codec = hil_codec(system, args.dbc)
             watcher = TimingWatcher(codec, system.frame_period)
             events = VerdictEvents(codec, system.frame_period)
             run = build_and_run(
@@ -355,7 +356,7 @@ def _run_demo(
                 run.bus_faults,
             )
         return _demo_processes(
-            args, system, scenario, scenario_path, out_dir, recording_id, plan, stop, log
+            args, system, scenario, scenario_path, out_dir, recording_id, codec, plan, stop, log
         )
     finally:
         if log is not None:
@@ -402,6 +403,7 @@ def _demo_processes(
     scenario_path: Path,
     out_dir: Path,
     recording_id: str,
+    codec: FrameCodec,
     plan: BusPlan,
     stop: threading.Event,
     log: BusLogWriter | None = None,
@@ -434,7 +436,6 @@ def _demo_processes(
         log = (logs / f"{name}.log").open("wb")
         procs.append(subprocess.Popen([*exe, *argv], stdout=log, stderr=subprocess.STDOUT))
 
-    codec = hil_codec(system, args.dbc)
     observer = StatusObserver(codec)
     watcher = TimingWatcher(codec, system.frame_period)
     events = VerdictEvents(codec, system.frame_period)
