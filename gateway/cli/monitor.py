@@ -54,18 +54,29 @@ STYLE = {
 }
 
 
-def render(snapshot: MonitorSnapshot, agents: Iterable[int], bitrate: int) -> Group:
+def render(
+    snapshot: MonitorSnapshot,
+    agents: Iterable[int],
+    bitrate: int,
+    data_bitrate: int | None = None,
+) -> Group:
     """The view of one snapshot: a header line, the verdicts (gateway x agent, with how long
-    each has held), the frame health per source, the newest events."""
+    each has held), the frame health per source, the newest events.
+
+    The load is the share of bus time; on CAN FD its frames' data phases are counted at
+    ``data_bitrate``, and the header names both rates."""
     agents = list(agents)
     if snapshot.sync_cycle is None or snapshot.sync_age is None:
         sync = "no SYNC yet"
     else:
         sync = f"SYNC cycle {snapshot.sync_cycle:,}, {snapshot.sync_age * 1e3:,.0f} ms ago"
     low, high = snapshot.load
+    rates = f"{bitrate:,} bit/s"
+    if data_bitrate is not None:
+        rates = f"CAN FD at {rates}, data phase {data_bitrate:,} bit/s"
     header = Text(
         f"{sync}; {snapshot.frames_per_second:,.0f} frames/s, bus load {low:.1%}-{high:.1%}"
-        f" of {bitrate:,} bit/s; foreign frames {snapshot.foreign:,}"
+        f" of {rates}; foreign frames {snapshot.foreign:,}"
     )
     verdicts = Table(title="verdicts (how long held)", title_justify="left")
     verdicts.add_column("gateway")
@@ -163,7 +174,7 @@ def _do_monitor(args: argparse.Namespace) -> int:
     live = console.is_terminal and not args.once
 
     def view() -> Group:
-        return render(monitor.snapshot(), system.agent_ids, bitrate)
+        return render(monitor.snapshot(), system.agent_ids, bitrate, codec.data_bitrate)
 
     with Shutdown() as stop:
         if live:

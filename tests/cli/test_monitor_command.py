@@ -3,6 +3,7 @@ or a pipe) and drawn live in a terminal (tmux), read back with ``tmux capture-pa
 
 from __future__ import annotations
 
+import io
 import os
 import shutil
 import subprocess
@@ -14,13 +15,18 @@ from pathlib import Path
 import can
 import pytest
 from conftest import RecordedRun
+from rich.console import Console
 
 from gateway.bus.codec import FrameCodec
 from gateway.bus.protocol import AgentState
 from gateway.cli import main
-from gateway.cli.monitor import CHANGE_GAP, follow
+from gateway.cli.monitor import CHANGE_GAP, follow, render
 from gateway.logs.buslog import audit_for, read_log
 from gateway.runtime.bus_monitor import BusMonitor
+from gateway.store.config import load_system
+from gateway.workflows import hil_codec
+
+PRESETS = Path(__file__).resolve().parents[2] / "gateway" / "presets"
 
 
 def test_printed_once_it_shows_every_gateways_verdicts_and_every_sources_frames(
@@ -114,3 +120,26 @@ def test_a_verdict_change_is_drawn_with_the_next_frame_not_at_the_next_refresh(
     assert fault_at <= shown <= fault_at + CHANGE_GAP + 0.001
     # Between changes nothing is drawn: fewer views than changes plus the first.
     assert len(draws) <= monitor.verdict_changes + 1
+
+
+@pytest.mark.parametrize(
+    ("preset", "rates"),
+    [
+        ("paper.yaml", "of 1,000,000 bit/s;"),
+        ("six.yaml", "of CAN FD at 1,000,000 bit/s, data phase 5,000,000 bit/s;"),
+    ],
+)
+def test_the_header_names_the_bit_rates_the_load_is_counted_at(preset: str, rates: str) -> None:
+    system = load_system(PRESETS / preset)
+    codec = hil_codec(system)
+    view = render(
+        BusMonitor(codec, system.frame_period).snapshot(),
+        system.agent_ids,
+        1_000_000,
+        codec.data_bitrate,
+    )
+    console = Console(file=io.StringIO(), width=200)
+    console.print(view)
+    header = console.file.getvalue().splitlines()[0]  # type: ignore[attr-defined]
+    assert header.startswith("no SYNC yet; 0 frames/s, bus load 0.0%-0.0%"), header
+    assert rates in header, header
