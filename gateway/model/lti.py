@@ -56,10 +56,32 @@ class DiscreteAgent:
     C: FloatArray
 
 
+_DISCRETIZED: dict[tuple[object, ...], DiscreteAgent] = {}
+"""The discretisations made in this process, by the model's matrices and the period."""
+
+_DISCRETIZED_MAX = 256
+
+
 def discretize(model: AgentModel, dt: float) -> DiscreteAgent:
-    """ZOH discretisation via the matrix exponential of the balanced augmented matrix."""
+    """ZOH discretisation via the matrix exponential of the balanced augmented matrix.
+
+    Computed once per model (its matrices, compared by value) and period in a process: every
+    offline simulation discretises the same plants (the exponential of the paper's matrices is
+    ~6 ms each, a tenth of a 60 s run). The result is frozen, so sharing it is safe.
+    """
     if not dt > 0.0:
         raise ConfigError(f"frame_period: expected a positive period in seconds, got {dt!r}")
+    matrices = (model.A, model.B_u, model.B_d, model.B_f, model.C)
+    key = (model.agent_id, float(dt), *((m.dtype.str, m.shape, m.tobytes()) for m in matrices))
+    known = _DISCRETIZED.get(key)
+    if known is None:
+        if len(_DISCRETIZED) >= _DISCRETIZED_MAX:
+            _DISCRETIZED.clear()
+        known = _DISCRETIZED[key] = _discretize(model, dt)
+    return known
+
+
+def _discretize(model: AgentModel, dt: float) -> DiscreteAgent:
     b = np.hstack([model.B_u, model.B_d, model.B_f])
     s = balancing_scale(model.A, b, model.C)
     a_s = model.A * (1.0 / s)[:, None] * s[None, :]
