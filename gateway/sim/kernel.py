@@ -70,17 +70,27 @@ def sparse_rows(matrices: list[FloatArray], rows: int) -> SparseRows:
 
 
 LANES = 4
-"""Runs stepped side by side in one block: one AVX2 vector of float64 (fewer runs are padded)."""
+"""Runs stepped side by side in one block: one AVX2 vector of float64 (fewer runs are padded).
+
+A block that holds one run steps only its first lane: a sum over a row is a chain of dependent
+additions, so four lanes cost about what one costs, and a single run paid for three padding
+lanes (216 against 124 ns for a filter's ``A x``, 27 states, 136 nonzeros, on this machine).
+"""
 
 
 @_compiled(inline="always")
 def _row_dot(
-    m: SparseRows, g: int, i: int, v: FloatArray, b: int, h: int
+    m: SparseRows, g: int, i: int, v: FloatArray, b: int, h: int, lanes: int
 ) -> tuple[float, float, float, float]:  # pragma: no cover (compiled)
     """``sum_j M[g][i, j] v[b, h, j, l]`` for the lanes ``l``, over the nonzero ``j`` in
-    column order (four scalars: they stay in registers)."""
+    column order (four scalars: they stay in registers); with ``lanes == 1`` the first only,
+    the others 0."""
     count, cols, values = m
     s0 = s1 = s2 = s3 = 0.0
+    if lanes == 1:
+        for e in range(count[g, i]):
+            s0 += values[g, i, e] * v[b, h, cols[g, i, e], 0]
+        return s0, s1, s2, s3
     for e in range(count[g, i]):
         a = values[g, i, e]
         j = cols[g, i, e]
@@ -170,7 +180,11 @@ def run_cycles(
                     for lane in range(LANES):
                         y[lane] += a * plant_x[block, c, j, lane]
                 for i in range(n):
-                    out[:] = _row_dot(plant_a, c, i, plant_x, block, c)
+                    o0, o1, o2, o3 = _row_dot(plant_a, c, i, plant_x, block, c, lanes)
+                    out[0] = o0
+                    out[1] = o1
+                    out[2] = o2
+                    out[3] = o3
                     for lane in range(LANES):
                         x_next[i, lane] = (
                             out[lane]
@@ -201,20 +215,26 @@ def run_cycles(
                         y_members[0, 0, q, lane] = positions[k, first + lane, col]
                         u_members[0, 0, q, lane] = u_k[0, col, 0, lane]
                 for q in range(m):
-                    out[:] = _row_dot(z_map, g, q, y_members, 0, 0)
-                    for lane in range(LANES):
-                        z[0, 0, q, lane] = out[lane]
+                    z0, z1, z2, z3 = _row_dot(z_map, g, q, y_members, 0, 0, lanes)
+                    z[0, 0, q, 0] = z0
+                    z[0, 0, q, 1] = z1
+                    z[0, 0, q, 2] = z2
+                    z[0, 0, q, 3] = z3
                 # r[k] = C x[k] + D_z z[k]
                 for q in range(m):
-                    term[:] = _row_dot(filter_c, g, q, filter_x, block, g)
-                    out[:] = _row_dot(filter_dz, g, q, z, 0, 0)
+                    t0, t1, t2, t3 = _row_dot(filter_c, g, q, filter_x, block, g, lanes)
+                    o0, o1, o2, o3 = _row_dot(filter_dz, g, q, z, 0, 0, lanes)
+                    term[0] = t0 + o0
+                    term[1] = t1 + o1
+                    term[2] = t2 + o2
+                    term[3] = t3 + o3
                     for lane in range(lanes):
-                        residuals[g, k, first + lane, q] = term[lane] + out[lane]
+                        residuals[g, k, first + lane, q] = term[lane]
                 # x[k+1] = (A x[k] + B_z z[k]) + B_u u[k]
                 for i in range(n):
-                    a0, a1, a2, a3 = _row_dot(filter_a, g, i, filter_x, block, g)
-                    b0, b1, b2, b3 = _row_dot(filter_bz, g, i, z, 0, 0)
-                    c0, c1, c2, c3 = _row_dot(filter_bu, g, i, u_members, 0, 0)
+                    a0, a1, a2, a3 = _row_dot(filter_a, g, i, filter_x, block, g, lanes)
+                    b0, b1, b2, b3 = _row_dot(filter_bz, g, i, z, 0, 0, lanes)
+                    c0, c1, c2, c3 = _row_dot(filter_bu, g, i, u_members, 0, 0, lanes)
                     x_next[i, 0] = (a0 + b0) + c0
                     x_next[i, 1] = (a1 + b1) + c1
                     x_next[i, 2] = (a2 + b2) + c2

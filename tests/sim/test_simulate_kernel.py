@@ -143,10 +143,17 @@ def _assert_run(
         np.testing.assert_allclose(result.residuals[i][:, run], r, rtol=rtol, atol=atol)
 
 
+@pytest.mark.parametrize(
+    "seeds",
+    [
+        [3, 4],  # one block, two of its four lanes padding
+        [3, 4, 8, 9, 10],  # a full block, then a block of one run (stepped on one lane)
+    ],
+)
 def test_equals_the_recursion_term_by_term_for_every_fault_kind(
-    system: SystemConfig, designs: dict[int, FilterDesign]
+    system: SystemConfig, designs: dict[int, FilterDesign], seeds: list[int]
 ) -> None:
-    s = _signals(system, [3, 4])
+    s = _signals(system, seeds)
     result = simulate(system, designs, s)
     saturated = 0
     for run in range(s.runs):
