@@ -70,11 +70,18 @@ def sparse_rows(matrices: list[FloatArray], rows: int) -> SparseRows:
 
 
 LANES = 4
-"""Runs stepped side by side in one block: one AVX2 vector of float64 (fewer runs are padded).
+"""Runs stepped side by side in one block (fewer runs are padded): four independent chains of
+additions, which the processor overlaps.
 
-A block that holds one run steps only its first lane: a sum over a row is a chain of dependent
-additions, so four lanes cost about what one costs, and a single run paid for three padding
-lanes (216 against 124 ns for a filter's ``A x``, 27 states, 136 nonzeros, on this machine).
+numba compiles them to scalar instructions: its SLP vectoriser, which would pack the four lanes
+into one AVX2 vector with the same rounding, is off by default since numba's issue 8705
+(miscompilations). With ``NUMBA_SLP_VECTORIZE=1`` and a fresh cache, 20 calibration runs of
+60 s took 0.56 s instead of 0.64 s on this project's machine, bit for bit the same; the project
+leaves numba's default.
+
+A block that holds one run steps only its first lane: a filter's ``A x`` (27 states, 136
+nonzeros) costs about 120 ns on one lane against 220 ns on four, so a single run no longer
+pays for three padding lanes.
 """
 
 
