@@ -23,10 +23,8 @@ from gateway.cli import main
 from gateway.cli.monitor import CHANGE_GAP, follow, render
 from gateway.logs.buslog import audit_for, read_log
 from gateway.runtime.bus_monitor import BusMonitor
-from gateway.store.config import load_system
+from gateway.store.config import load_system, preset_path
 from gateway.workflows import hil_codec
-
-PRESETS = Path(__file__).resolve().parents[2] / "gateway" / "presets"
 
 
 def test_printed_once_it_shows_every_gateways_verdicts_and_every_sources_frames(
@@ -130,7 +128,7 @@ def test_a_verdict_change_is_drawn_with_the_next_frame_not_at_the_next_refresh(
     ],
 )
 def test_the_header_names_the_bit_rates_the_load_is_counted_at(preset: str, rates: str) -> None:
-    system = load_system(PRESETS / preset)
+    system = load_system(preset_path(preset))
     codec = hil_codec(system)
     view = render(
         BusMonitor(codec, system.frame_period).snapshot(),
