@@ -17,6 +17,13 @@ Compiled by numba on first use (~7 s) and cached on disk (then ~0.3 s): in ``__p
 beside this module, or, when the package directory is read-only (a system-wide install), in
 numba's per-user cache directory (``~/.cache/numba``); ``NUMBA_CACHE_DIR`` overrides both. Where
 neither is writable the kernel is compiled again in each process, not cached.
+
+Layout: the runs are the last, innermost axis of every state (``x[j, r]``), so one loop over
+the runs does the same multiply and add for all of them, which the compiler packs into vector
+instructions (AVX2 here: four runs per instruction). That changes no bit: each run's sum is
+still its own chain of additions in column order, and numba, without ``fastmath``, fuses no
+multiply-add. Two copies of each state, that of cycle ``k`` and that of ``k + 1`` (``k % 2``
+picks which), so a step writes the next state without copying it back.
 """
 
 from __future__ import annotations
@@ -69,43 +76,37 @@ def sparse_rows(matrices: list[FloatArray], rows: int) -> SparseRows:
     return count, cols, values
 
 
-LANES = 4
-"""Runs stepped side by side in one block (fewer runs are padded): four independent chains of
-additions, which the processor overlaps.
-
-numba compiles them to scalar instructions: its SLP vectoriser, which would pack the four lanes
-into one AVX2 vector with the same rounding, is off by default since numba's issue 8705
-(miscompilations). With ``NUMBA_SLP_VECTORIZE=1`` and a fresh cache, 20 calibration runs of
-60 s took 0.56 s instead of 0.64 s on this project's machine, bit for bit the same; the project
-leaves numba's default.
-
-A block that holds one run steps only its first lane: a filter's ``A x`` (27 states, 136
-nonzeros) costs about 120 ns on one lane against 220 ns on four, so a single run no longer
-pays for three padding lanes.
-"""
+PACK = 4
+"""The runs beyond the first are padded to a multiple of this (padding runs have zero signals
+and states, and are never written out): the vector loop then has no scalar remainder. The first
+run is apart (:func:`_row_dot`), so one run is not padded at all."""
 
 
 @_compiled(inline="always")
 def _row_dot(
-    m: SparseRows, g: int, i: int, v: FloatArray, b: int, h: int, lanes: int
-) -> tuple[float, float, float, float]:  # pragma: no cover (compiled)
-    """``sum_j M[g][i, j] v[b, h, j, l]`` for the lanes ``l``, over the nonzero ``j`` in
-    column order (four scalars: they stay in registers); with ``lanes == 1`` the first only,
-    the others 0."""
+    m: SparseRows, g: int, i: int, v: FloatArray, out: FloatArray
+) -> None:  # pragma: no cover (compiled)
+    """``out[r] = sum_j M[g][i, j] v[j, r]`` for every run ``r``, over the nonzero ``j`` in
+    column order: each run's sum is its own chain of additions in that order.
+
+    The first run's sum stays in a register; the other runs are the innermost loop, which the
+    compiler packs into vector instructions (a multiply and an add per lane, rounded as scalar
+    code would: no fused multiply-add). A sum kept in memory waits for its store on every
+    term, so a single run would be twice as slow without its register (measured: 569 against
+    262 ns for a filter's ``A x``); many runs hide that wait behind one another.
+    """
     count, cols, values = m
-    s0 = s1 = s2 = s3 = 0.0
-    if lanes == 1:
-        for e in range(count[g, i]):
-            s0 += values[g, i, e] * v[b, h, cols[g, i, e], 0]
-        return s0, s1, s2, s3
+    runs = out.shape[0]
+    for r in range(1, runs):
+        out[r] = 0.0
+    first = 0.0
     for e in range(count[g, i]):
         a = values[g, i, e]
         j = cols[g, i, e]
-        s0 += a * v[b, h, j, 0]
-        s1 += a * v[b, h, j, 1]
-        s2 += a * v[b, h, j, 2]
-        s3 += a * v[b, h, j, 3]
-    return s0, s1, s2, s3
+        first += a * v[j, 0]
+        for r in range(1, runs):
+            out[r] += a * v[j, r]
+    out[0] = first
 
 
 @_compiled()
@@ -138,115 +139,97 @@ def run_cycles(
 ) -> int:  # pragma: no cover (compiled)
     """Cycles ``start:stop`` of every plant, then every filter; returns the saturated count.
 
-    Signals ``u, d, f, jam, sensor`` and ``positions`` are ``(cycles, runs, agents)``; run
-    ``r`` is lane ``r % LANES`` of block ``r // LANES``. Agent ``c`` has ``plant_n[c]`` states
-    ``plant_x[block, c, :n, lane]``, ``x[k+1] = A x[k] + b_u u + b_d d + b_f f`` with
-    ``plant_b[c] = (b_u, b_d, b_f)`` (rows), and position ``plant_c[c] . x``, quantised to
-    ``resolution[c]`` within ``full_scale[c]``. Gateway ``g`` reads the agents
-    ``filter_columns[g]`` (its members; -1 pads), forms ``z = Z y_members``, writes
-    ``residuals[g, k, r, :m]``, and advances its state ``filter_x[block, g, :, lane]`` in
-    place, like ``plant_x``.
+    Signals ``u, d, f, jam, sensor`` and ``positions`` are ``(cycles, runs, agents)``. Agent
+    ``c`` has ``plant_n[c]`` states ``plant_x[k % 2, c, :n, :]`` (the last axis: the runs, then
+    the padding runs), ``x[k+1] = A x[k] + b_u u + b_d d + b_f f`` with ``plant_b[c] = (b_u, b_d,
+    b_f)`` (rows), and position ``plant_c[c] . x``, quantised to ``resolution[c]`` within
+    ``full_scale[c]``. Gateway ``g`` reads the agents ``filter_columns[g]`` (its members; -1
+    pads), forms ``z = Z y_members``, writes ``residuals[g, k, r, :m]``, and steps its state
+    ``filter_x[k % 2, g, :n, :]`` into ``filter_x[(k + 1) % 2, g]``, like ``plant_x``: the states
+    after cycle ``stop - 1`` are those at index ``stop % 2``.
     """
     runs = u.shape[1]
+    width = plant_x.shape[3]  # runs and padding runs (zero signals, never written out)
     agents = plant_n.shape[0]
     saturated = 0
     m_max = filter_columns.shape[1]
-    n_max = max(plant_x.shape[2], filter_x.shape[2])
-    x_next = np.empty((n_max, LANES))
-    out = np.empty(LANES)
-    term = np.empty(LANES)
-    y = np.empty(LANES)
-    # This cycle's signals, by agent and lane (zero in padding lanes).
-    u_k = np.zeros((1, agents, 1, LANES))
-    d_k = np.zeros((agents, LANES))
-    f_k = np.zeros((agents, LANES))
-    s_k = np.zeros((agents, LANES))
-    jam_k = np.zeros((agents, LANES), dtype=np.bool_)
-    # (1, 1, m, LANES): the members' positions, z and commands, indexed like the states.
-    y_members = np.zeros((1, 1, m_max, LANES))
-    z = np.zeros((1, 1, m_max, LANES))
-    u_members = np.zeros((1, 1, m_max, LANES))
+    row = np.empty(width)
+    row2 = np.empty(width)
+    row3 = np.empty(width)
+    y = np.empty(width)
+    # This cycle's signals and positions, by agent and run (zero in the padding runs).
+    u_k = np.zeros((agents, width))
+    d_k = np.zeros((agents, width))
+    f_k = np.zeros((agents, width))
+    s_k = np.zeros((agents, width))
+    jam_k = np.zeros((agents, width), dtype=np.bool_)
+    y_k = np.zeros((agents, width))
+    # The members' positions, z and commands, indexed like the states.
+    y_members = np.empty((m_max, width))
+    z = np.empty((m_max, width))
+    u_members = np.empty((m_max, width))
     for k in range(start, stop):
-        for block in range(plant_x.shape[0]):
-            first = block * LANES
-            lanes = min(LANES, runs - first)
-            for c in range(agents):
-                for lane in range(lanes):
-                    u_k[0, c, 0, lane] = u[k, first + lane, c]
-                    d_k[c, lane] = d[k, first + lane, c]
-                    f_k[c, lane] = f[k, first + lane, c]
-                    s_k[c, lane] = sensor[k, first + lane, c]
-                    jam_k[c, lane] = jam[k, first + lane, c]
-            for c in range(agents):
-                n = plant_n[c]
-                # y[k] = C x[k]: the position this cycle's frame carries.
-                for lane in range(LANES):
-                    y[lane] = 0.0
-                for j in range(n):
-                    a = plant_c[c, j]
-                    for lane in range(LANES):
-                        y[lane] += a * plant_x[block, c, j, lane]
-                for i in range(n):
-                    o0, o1, o2, o3 = _row_dot(plant_a, c, i, plant_x, block, c, lanes)
-                    out[0] = o0
-                    out[1] = o1
-                    out[2] = o2
-                    out[3] = o3
-                    for lane in range(LANES):
-                        x_next[i, lane] = (
-                            out[lane]
-                            + u_k[0, c, 0, lane] * plant_b[c, 0, i]
-                            + d_k[c, lane] * plant_b[c, 1, i]
-                            + f_k[c, lane] * plant_b[c, 2, i]
-                        )
-                for i in range(n):
-                    for lane in range(LANES):
-                        if not jam_k[c, lane]:  # a jammed actuator holds its state
-                            plant_x[block, c, i, lane] = x_next[i, lane]
-                for lane in range(lanes):
-                    # A sensor bias is on the measurement only: after the plant, before
-                    # quantisation.
-                    v = y[lane] + s_k[c, lane]
-                    if abs(v) > full_scale[c]:
-                        saturated += 1
-                    v = min(max(v, -full_scale[c]), full_scale[c])
-                    positions[k, first + lane, c] = np.rint(v / resolution[c]) * resolution[c]
-            for g in range(filter_n.shape[0]):
-                n = filter_n[g]
-                m = 0
-                while m < m_max and filter_columns[g, m] >= 0:
-                    m += 1
-                for q in range(m):
-                    col = filter_columns[g, q]
-                    for lane in range(lanes):
-                        y_members[0, 0, q, lane] = positions[k, first + lane, col]
-                        u_members[0, 0, q, lane] = u_k[0, col, 0, lane]
-                for q in range(m):
-                    z0, z1, z2, z3 = _row_dot(z_map, g, q, y_members, 0, 0, lanes)
-                    z[0, 0, q, 0] = z0
-                    z[0, 0, q, 1] = z1
-                    z[0, 0, q, 2] = z2
-                    z[0, 0, q, 3] = z3
-                # r[k] = C x[k] + D_z z[k]
-                for q in range(m):
-                    t0, t1, t2, t3 = _row_dot(filter_c, g, q, filter_x, block, g, lanes)
-                    o0, o1, o2, o3 = _row_dot(filter_dz, g, q, z, 0, 0, lanes)
-                    term[0] = t0 + o0
-                    term[1] = t1 + o1
-                    term[2] = t2 + o2
-                    term[3] = t3 + o3
-                    for lane in range(lanes):
-                        residuals[g, k, first + lane, q] = term[lane]
-                # x[k+1] = (A x[k] + B_z z[k]) + B_u u[k]
-                for i in range(n):
-                    a0, a1, a2, a3 = _row_dot(filter_a, g, i, filter_x, block, g, lanes)
-                    b0, b1, b2, b3 = _row_dot(filter_bz, g, i, z, 0, 0, lanes)
-                    c0, c1, c2, c3 = _row_dot(filter_bu, g, i, u_members, 0, 0, lanes)
-                    x_next[i, 0] = (a0 + b0) + c0
-                    x_next[i, 1] = (a1 + b1) + c1
-                    x_next[i, 2] = (a2 + b2) + c2
-                    x_next[i, 3] = (a3 + b3) + c3
-                for i in range(n):
-                    for lane in range(LANES):
-                        filter_x[block, g, i, lane] = x_next[i, lane]
+        for c in range(agents):
+            for r in range(runs):
+                u_k[c, r] = u[k, r, c]
+                d_k[c, r] = d[k, r, c]
+                f_k[c, r] = f[k, r, c]
+                s_k[c, r] = sensor[k, r, c]
+                jam_k[c, r] = jam[k, r, c]
+        now, later = k % 2, (k + 1) % 2  # the states of cycle k and k + 1
+        for c in range(agents):
+            n = plant_n[c]
+            x = plant_x[now, c]
+            x_next = plant_x[later, c]
+            # y[k] = C x[k]: the position this cycle's frame carries.
+            for r in range(width):
+                y[r] = 0.0
+            for j in range(n):
+                a = plant_c[c, j]
+                for r in range(width):
+                    y[r] += a * x[j, r]
+            for i in range(n):
+                _row_dot(plant_a, c, i, x, row)
+                b_u, b_d, b_f = plant_b[c, 0, i], plant_b[c, 1, i], plant_b[c, 2, i]
+                for r in range(width):
+                    if jam_k[c, r]:  # a jammed actuator holds its state
+                        x_next[i, r] = x[i, r]
+                    else:
+                        x_next[i, r] = row[r] + u_k[c, r] * b_u + d_k[c, r] * b_d + f_k[c, r] * b_f
+            for r in range(runs):
+                # A sensor bias is on the measurement only: after the plant, before
+                # quantisation.
+                v = y[r] + s_k[c, r]
+                if abs(v) > full_scale[c]:
+                    saturated += 1
+                v = min(max(v, -full_scale[c]), full_scale[c])
+                y_k[c, r] = np.rint(v / resolution[c]) * resolution[c]
+                positions[k, r, c] = y_k[c, r]
+        for g in range(filter_n.shape[0]):
+            n = filter_n[g]
+            x = filter_x[now, g]
+            x_next = filter_x[later, g]
+            m = 0
+            while m < m_max and filter_columns[g, m] >= 0:
+                m += 1
+            for q in range(m):
+                col = filter_columns[g, q]
+                for r in range(width):
+                    y_members[q, r] = y_k[col, r]
+                    u_members[q, r] = u_k[col, r]
+            for q in range(m):
+                _row_dot(z_map, g, q, y_members, z[q])
+            # r[k] = C x[k] + D_z z[k]
+            for q in range(m):
+                _row_dot(filter_c, g, q, x, row)
+                _row_dot(filter_dz, g, q, z, row2)
+                for r in range(runs):
+                    residuals[g, k, r, q] = row[r] + row2[r]
+            # x[k+1] = (A x[k] + B_z z[k]) + B_u u[k]
+            for i in range(n):
+                _row_dot(filter_a, g, i, x, row)
+                _row_dot(filter_bz, g, i, z, row2)
+                _row_dot(filter_bu, g, i, u_members, row3)
+                for r in range(width):
+                    x_next[i, r] = (row[r] + row2[r]) + row3[r]
     return saturated

@@ -55,7 +55,7 @@ def simulate(
     Progress is reported about every 1 % of the cycles.
     """
     from gateway.sim.kernel import (  # noqa: PLC0415 (numba: 0.3 s import, not at every start-up)
-        LANES,
+        PACK,
         run_cycles,
         sparse_rows,
     )
@@ -88,9 +88,9 @@ def simulate(
     filter_matrices["D_z"] = sparse_rows([designs[i].D_z for i in gateways], m_max)
     z_maps = sparse_rows([relative_output_map(len(members[i])) for i in gateways], m_max)
 
-    blocks = -(-runs // LANES)
-    plant_x = np.zeros((blocks, len(ids), n_plant, LANES))
-    filter_x = np.zeros((blocks, len(gateways), n_filter, LANES))
+    width = 1 + PACK * -(-(runs - 1) // PACK)
+    plant_x = np.zeros((2, len(ids), n_plant, width))
+    filter_x = np.zeros((2, len(gateways), n_filter, width))
     positions = np.zeros((cycles, runs, len(ids)))
     residuals = np.zeros((len(gateways), cycles, runs, m_max))
     # Read-only contiguous views, as generate() makes them: one compiled signature.

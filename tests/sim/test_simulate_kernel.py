@@ -146,8 +146,9 @@ def _assert_run(
 @pytest.mark.parametrize(
     "seeds",
     [
-        [3, 4],  # one block, two of its four lanes padding
-        [3, 4, 8, 9, 10],  # a full block, then a block of one run (stepped on one lane)
+        [7],  # one run: its sums in registers, no padding
+        [3, 4],  # the first run, then one run in the vector loop and three padding runs
+        [3, 4, 8, 9, 10],  # the first run, then four runs in the vector loop, no padding
     ],
 )
 def test_equals_the_recursion_term_by_term_for_every_fault_kind(
@@ -179,7 +180,7 @@ def test_equals_the_live_plant_and_filter_objects(
 def test_runs_batched_equal_runs_one_by_one(
     system: SystemConfig, designs: dict[int, FilterDesign]
 ) -> None:
-    seeds = [11, 12, 13, 14, 15, 16]  # more than one block of lanes
+    seeds = [11, 12, 13, 14, 15, 16]  # the first run, five in the vector loop, three padding
     batched = simulate(system, designs, _signals(system, seeds))
     for run, seed in enumerate(seeds):
         alone = simulate(system, designs, _signals(system, [seed]))
