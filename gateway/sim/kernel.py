@@ -13,7 +13,7 @@ skipped: an exact zero term changes no finite sum (the filters' ``A`` is ~80 % z
 forms those products with BLAS, whose kernels may sum in another order or fuse a multiply-add,
 so the last bits can differ from the objects' steps (the tests bound the difference).
 
-Compiled by numba on first use (~7 s) and cached on disk (then ~0.3 s): in ``__pycache__``
+Compiled by numba on first use (~5 s) and cached on disk (then ~0.3 s): in ``__pycache__``
 beside this module, or, when the package directory is read-only (a system-wide install), in
 numba's per-user cache directory (``~/.cache/numba``); ``NUMBA_CACHE_DIR`` overrides both. Where
 neither is writable the kernel is compiled again in each process, not cached.
